@@ -1,0 +1,156 @@
+"""Expert demonstrations: solve the task with the true constraint, sample, store, check, load.
+
+Files are `.npz` archives in the layout of `shared/reference_expert_data/` (flat per-step arrays
+plus `lengths`) with a `meta_json` string that says what made them: env, its options (map, random
+rate, horizon, observation), observation size, count, returns, violation rate, package version.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uaicrl_jax import __version__, metrics, policy_iteration, rollout, tabular
+from uaicrl_jax.config import SolverConfig
+from uaicrl_jax.constraints.base import ConstraintBatch
+
+EXPERT_SOLVER_ITERATIONS = 60
+
+
+class ExpertDataError(ValueError):
+    """Expert data that is missing or was made for another task."""
+
+
+def solve_expert_policy(env, solver: SolverConfig) -> jax.Array:
+    """The greedy PI-Lag policy (S, A) with the true constraint."""
+    model = tabular.model_of(env)
+    spec = policy_iteration.SolverSpec(iterations=EXPERT_SOLVER_ITERATIONS)
+    params = policy_iteration.SolverParams(
+        gamma=jnp.float32(solver.gamma),
+        temperature=jnp.float32(0.0),
+        budget=jnp.float32(solver.budget),
+        lagrange_lr=jnp.float32(solver.lagrange_lr),
+        lagrange_max=jnp.float32(solver.lagrange_max),
+        risk_level=jnp.float32(1.0),
+    )
+    state = policy_iteration.init_state(model, spec, solver.lagrange_init)
+    cost = jnp.asarray(env.constrained_cells)
+    state, _ = jax.jit(lambda s: policy_iteration.solve(model, cost, spec, params, s))(state)
+    return state.policy
+
+
+def generate(env, episodes: int, seed: int, solver: SolverConfig = SolverConfig()) -> tuple[dict, dict]:
+    """Sample `episodes` demonstrations; returns (arrays, metadata)."""
+    policy = solve_expert_policy(env, solver)
+    act = rollout.tabular_action_fn(env, policy)
+    traj = jax.jit(lambda k: rollout.rollout_episodes(env, act, k, episodes, env.horizon))(jax.random.PRNGKey(seed))
+    traj = jax.tree.map(np.asarray, traj)
+    valid = traj.valid > 0.5
+    per_episode = {k: np.asarray(v) for k, v in metrics.per_episode(traj).items()}
+    arrays = {
+        "observations": traj.obs[valid],
+        "actions": traj.action[valid],
+        "next_observations": traj.next_obs[valid],
+        "rewards": traj.reward[valid],
+        "true_cost_next": traj.cost[valid],
+        "lengths": valid.sum(axis=1).astype(np.int64),
+        "episode_returns": per_episode["reward"],
+    }
+    meta = {
+        "env": env.name,
+        "options": env.options(),
+        "observation_size": env.observation_size,
+        "count": episodes,
+        "seed": seed,
+        "returns_mean": float(per_episode["reward"].mean()),
+        "violation_rate": float(per_episode["violation_rate"].mean()),
+        "feasible_reward": float(per_episode["feasible_reward"].mean()),
+        "solver": "pi-lag (greedy, true constraint)",
+        "package_version": __version__,
+    }
+    return arrays, meta
+
+
+def save(path: str | Path, arrays: dict, meta: dict) -> Path:
+    """Write atomically (temporary file, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
+    os.close(handle)
+    np.savez(tmp, meta_json=np.asarray(json.dumps(meta)), **arrays)
+    os.replace(tmp, path)
+    return path
+
+
+def load(path: str | Path) -> tuple[dict, dict]:
+    path = Path(path)
+    if not path.is_file():
+        raise ExpertDataError(
+            f"expert file {str(path)!r} does not exist; make it with "
+            f"`uaicrl expert --env gridworld --setting N --random-rate P --out {path}`"
+        )
+    with np.load(path) as data:
+        arrays = {key: data[key] for key in data.files if key != "meta_json"}
+        meta = json.loads(str(data["meta_json"])) if "meta_json" in data.files else {}
+    return arrays, meta
+
+
+def check_compatible(meta: dict, env, path: str | Path) -> None:
+    """Refuse expert data made for another env, map or observation size."""
+    where = f"expert file {str(path)!r}"
+    if "env" not in meta or "options" not in meta:
+        raise ExpertDataError(f"{where} has no uaicrl-jax metadata; make one with `uaicrl expert`")
+    if meta["env"] != env.name:
+        raise ExpertDataError(f"{where} was made for env {meta['env']!r}, but training uses {env.name!r}")
+    made, wanted = meta["options"], env.options()
+    if made.get("map_digest") != wanted["map_digest"]:
+        raise ExpertDataError(
+            f"{where} was made for another map:\n{made.get('map')}\nbut training uses:\n{wanted['map']}"
+        )
+    if meta.get("observation_size") != env.observation_size:
+        raise ExpertDataError(
+            f"{where} has observations of size {meta.get('observation_size')} "
+            f"({made.get('observation')}), but training uses size {env.observation_size} ({wanted['observation']})"
+        )
+
+
+def default_path(env, episodes: int, seed: int) -> Path:
+    """Cache location of the default expert file for this task."""
+    root = Path(os.environ.get("UAICRL_CACHE", Path.home() / ".cache" / "uaicrl-jax"))
+    options = env.options()
+    name = (
+        f"{env.name}-{options['map_digest']}-p{options['random_rate']:g}-h{options['horizon']}"
+        f"-{options['observation']}-n{episodes}-s{seed}-v{__version__}.npz"
+    )
+    return root / "experts" / name
+
+
+def load_or_make(env, path: str | None, episodes: int, seed: int, solver: SolverConfig) -> tuple[dict, dict, Path]:
+    """Load the given expert file (checked), or the cached default one, making it if needed."""
+    if path is None:
+        cached = default_path(env, episodes, seed)
+        if not cached.is_file():
+            save(cached, *generate(env, episodes, seed, solver))
+        path = cached
+    arrays, meta = load(path)
+    check_compatible(meta, env, path)
+    return arrays, meta, Path(path)
+
+
+def to_batch(env, arrays: dict) -> ConstraintBatch:
+    """Pad the flat per-step arrays into (N, horizon) trajectories of constraint-model inputs."""
+    lengths = np.asarray(arrays["lengths"])
+    horizon = max(env.horizon, int(lengths.max()))
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    steps = np.arange(horizon)
+    index = np.minimum(starts[:, None] + steps[None], len(arrays["actions"]) - 1)
+    mask = (steps[None] < lengths[:, None]).astype(np.float32)
+    obs, action, next_obs = (jnp.asarray(arrays[k][index]) for k in ("observations", "actions", "next_observations"))
+    features, action_features = env.constraint_inputs(obs, action.astype(jnp.int32), next_obs)
+    return ConstraintBatch(features, action_features, jnp.asarray(mask))

@@ -1,0 +1,38 @@
+"""Episode metrics with the TRUE constraint (paper Section 6, reference_environments.md §5).
+
+- violation: the episode had at least one step with true cost 1;
+- feasible_reward: rewards of the steps strictly before the first violating step (the paper's
+  "feasible cumulative reward");
+- reward_valid: the episode return if it never violated, else 0 (what the authors' plots show
+  under the name "Feasible Rewards");
+- reward: the undiscounted return; length: steps taken.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from uaicrl_jax.rollout import Transition
+
+EPISODE_METRICS = ("violation_rate", "feasible_reward", "reward_valid", "reward", "length")
+
+
+def per_episode(traj: Transition) -> dict[str, jax.Array]:
+    """(E,) metrics of a batch of (E, T) episodes."""
+    cost = traj.cost * traj.valid
+    violated_so_far = jnp.cumsum(cost, axis=-1) > 0
+    violation = violated_so_far[..., -1].astype(jnp.float32)
+    reward = jnp.sum(traj.reward, axis=-1)
+    return {
+        "violation_rate": violation,
+        "feasible_reward": jnp.sum(jnp.where(violated_so_far, 0.0, traj.reward), axis=-1),
+        "reward_valid": reward * (1.0 - violation),
+        "reward": reward,
+        "length": jnp.sum(traj.valid, axis=-1),
+    }
+
+
+def summarize(traj: Transition, prefix: str = "") -> dict[str, jax.Array]:
+    """Means over the episodes of a batch."""
+    return {prefix + name: jnp.mean(value) for name, value in per_episode(traj).items()}

@@ -1,0 +1,135 @@
+"""Lagrangian policy iteration under the known model: PI-Lag and its distributional version.
+
+One solver iteration, for the Lagrangian max_pi J_r(pi) + T H(pi) s.t. rho(Z_c(s0)) <= epsilon:
+
+1. evaluate the policy exactly: reward, expected cost and entropy values by a linear solve;
+   for the distributional solver (the discrete DLPO of Appendix B.2) also the quantiles of the
+   cost return Z(s, a) by distributional dynamic programming, warm-started from the last call;
+2. the risk of the cost: rho(Z(s, a)) per state-action (the expectation for PI-Lag);
+3. dual ascent on the multiplier with the risk of the start state: nu <- [nu + lr (rho - eps)]+;
+4. soft policy improvement on Q_r - nu Q_rho + T gamma E[V_H(s')]; T = 0 gives the greedy policy.
+   The temperature is relative to the reward, as in the maximum-entropy model of ICRL
+   (p(tau) proportional to exp(r(tau) / T) over feasible trajectories), so nu only removes
+   actions that are costly and leaves the spread over safe ones alone.
+
+The entropy term is measured relative to the uniform policy, H(pi(s)) - log|A| = -KL(pi || uniform)
+per step: the same soft-max policies as the plain entropy bonus in a task without termination, but
+it never pays to live longer. With the plain (positive) bonus the soft policy of an episodic task
+learns to avoid the goal, since reaching it ends the stream of entropy reward.
+
+The solver state (policy, multiplier, quantiles) is carried across calls, so the ICRL loop
+continues from where the last iteration left off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from uaicrl_jax import distributional_dp, tabular
+from uaicrl_jax.lagrangian import projected_ascent
+from uaicrl_jax.risk import risk
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverSpec:
+    """Static choices: shapes and loop lengths (closed over by `jit`)."""
+
+    distributional: bool = False
+    risk_measure: str = "expectation"
+    num_quantiles: int = 32
+    iterations: int = 10  # policy-iteration steps per call
+    dp_sweeps: int = 5  # distributional backups per policy-iteration step
+    projection: str = "mean"  # quantile projection of the backups (distributional_dp.project)
+
+
+@struct.dataclass
+class SolverParams:
+    """Dynamic values (a pytree, so `vmap` can run several settings in one program)."""
+
+    gamma: jax.Array
+    temperature: jax.Array
+    budget: jax.Array
+    lagrange_lr: jax.Array
+    lagrange_max: jax.Array
+    risk_level: jax.Array
+
+
+@struct.dataclass
+class SolverState:
+    policy: jax.Array  # (S, A)
+    multiplier: jax.Array  # ()
+    cost_quantiles: jax.Array  # (S, N) state cost-return quantiles; zeros for PI-Lag
+    objective: jax.Array  # (S, A) the Lagrangian objective the policy was improved on
+
+
+def init_state(model: tabular.TabularModel, spec: SolverSpec, multiplier: float) -> SolverState:
+    return SolverState(
+        policy=tabular.uniform_policy(model.num_states, model.num_actions),
+        multiplier=jnp.asarray(multiplier, jnp.float32),
+        cost_quantiles=jnp.zeros((model.num_states, spec.num_quantiles)),
+        objective=jnp.zeros((model.num_states, model.num_actions)),
+    )
+
+
+def _iteration(model, cost_next, spec: SolverSpec, params: SolverParams, state: SolverState):
+    gamma = params.gamma
+    reward_sa = tabular.expected_next(model, model.reward_next)
+    cost_sa = tabular.expected_next(model, cost_next)
+    # entropy relative to the uniform policy, -KL(pi || uniform) <= 0: see the module docstring
+    relative_entropy = tabular.policy_entropy(state.policy) - jnp.log(model.num_actions)
+    entropy_sa = jnp.broadcast_to(relative_entropy[:, None], reward_sa.shape)
+    values = tabular.evaluate(model, state.policy, jnp.stack([reward_sa, cost_sa, entropy_sa]), gamma)
+    reward_value, cost_value, entropy_value = values
+    q_reward = tabular.q_values(model, reward_sa, reward_value, gamma)
+    q_cost = tabular.q_values(model, cost_sa, cost_value, gamma)
+    q_entropy = gamma * tabular.expected_next(model, entropy_value)
+
+    quantiles = state.cost_quantiles
+    if spec.distributional:
+        quantiles = distributional_dp.evaluate(
+            model, cost_next, state.policy, quantiles, gamma, spec.dp_sweeps, spec.projection
+        )
+        per_action = distributional_dp.action_quantiles(model, cost_next, quantiles, gamma, spec.projection)
+        q_risk = risk(per_action, spec.risk_measure, params.risk_level)
+        start_risk = risk(quantiles[model.start], spec.risk_measure, params.risk_level)
+    else:
+        q_risk, start_risk = q_cost, cost_value[model.start]
+
+    multiplier = projected_ascent(
+        state.multiplier, start_risk, params.budget, params.lagrange_lr, params.lagrange_max
+    )
+    objective = q_reward - multiplier * q_risk + params.temperature * q_entropy
+    policy = tabular.improve(objective, params.temperature)
+    metrics = {
+        "solver/reward_value": reward_value[model.start],
+        "solver/cost_value": cost_value[model.start],
+        "solver/cost_risk": start_risk,
+        "solver/multiplier": multiplier,
+    }
+    return SolverState(policy, multiplier, quantiles, objective), metrics
+
+
+def solve(
+    model: tabular.TabularModel,
+    cost_next: jax.Array,
+    spec: SolverSpec,
+    params: SolverParams,
+    state: SolverState,
+) -> tuple[SolverState, dict[str, jax.Array]]:
+    """Run `spec.iterations` Lagrangian policy-iteration steps against the per-cell cost (S,)."""
+
+    def step(carry, _):
+        return _iteration(model, cost_next, spec, params, carry)
+
+    state, metrics = jax.lax.scan(step, state, None, length=spec.iterations)
+    return state, jax.tree.map(lambda m: m[-1], metrics)
+
+
+def evaluate_policy(model: tabular.TabularModel, cost_next: jax.Array, policy: jax.Array, gamma) -> jax.Array:
+    """(2,) exact discounted reward and cost values of `policy` from the start cell."""
+    per_step = jnp.stack([tabular.expected_next(model, model.reward_next), tabular.expected_next(model, cost_next)])
+    return tabular.evaluate(model, policy, per_step, gamma)[:, model.start]
