@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from envs.core import State
-from envs.gridworld import Gridworld, GridMap, MapError, make_gridworld, parse_map
+from envs.gridworld import GridMap, Gridworld, MapError, make_gridworld, parse_map
 
 _REGISTRY: dict[str, Callable[..., Any]] = {"gridworld": make_gridworld}
 

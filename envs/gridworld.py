@@ -84,8 +84,7 @@ def parse_map(text: str, source: str = "map") -> GridMap:
     for row, line in enumerate(lines):
         if len(line) != width:
             raise MapError(
-                f"{source}: line {row + 1} has {len(line)} characters but line 1 has {width}; "
-                "a map must be a rectangle"
+                f"{source}: line {row + 1} has {len(line)} characters but line 1 has {width}; a map must be a rectangle"
             )
         for col, char in enumerate(line):
             if char not in MAP_SYMBOLS:

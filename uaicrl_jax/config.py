@@ -98,19 +98,28 @@ def validate(config: TrainConfig) -> TrainConfig:
         (0.0 < config.solver.gamma < 1.0, f"gamma {config.solver.gamma} is outside (0, 1)"),
         (config.solver.temperature >= 0, f"temperature {config.solver.temperature} is negative"),
         (config.solver.eval_temperature >= 0, f"eval_temperature {config.solver.eval_temperature} is negative"),
-        (config.solver.risk_measure in ("expectation", "cvar", "var"),
-         f"risk measure {config.solver.risk_measure!r} is not one of expectation, cvar, var"),
+        (
+            config.solver.risk_measure in ("expectation", "cvar", "var"),
+            f"risk measure {config.solver.risk_measure!r} is not one of expectation, cvar, var",
+        ),
         (0.0 < config.solver.risk_level <= 1.0, f"risk level {config.solver.risk_level} is outside (0, 1]"),
-        (config.solver.projection in ("mean", "midpoint"),
-         f"projection {config.solver.projection!r} is not one of mean, midpoint"),
+        (
+            config.solver.projection in ("mean", "midpoint"),
+            f"projection {config.solver.projection!r} is not one of mean, midpoint",
+        ),
         (config.solver.num_quantiles >= 2, f"num_quantiles {config.solver.num_quantiles} must be at least 2"),
         (config.loop.iterations >= 1, f"iterations {config.loop.iterations} must be at least 1"),
-        (config.loop.iterations_per_call >= 1,
-         f"iterations_per_call {config.loop.iterations_per_call} must be at least 1"),
+        (
+            config.loop.iterations_per_call >= 1,
+            f"iterations_per_call {config.loop.iterations_per_call} must be at least 1",
+        ),
         (config.loop.nominal_episodes >= 1, f"nominal_episodes {config.loop.nominal_episodes} must be at least 1"),
         (config.loop.eval_episodes >= 1, f"eval_episodes {config.loop.eval_episodes} must be at least 1"),
         (config.expert.episodes >= 1, f"expert episodes {config.expert.episodes} must be at least 1"),
-        (config.constraint.learning_rate > 0, f"constraint learning rate {config.constraint.learning_rate} must be > 0"),
+        (
+            config.constraint.learning_rate > 0,
+            f"constraint learning rate {config.constraint.learning_rate} must be > 0",
+        ),
     ]
     for ok, message in checks:
         if not ok:

@@ -15,7 +15,6 @@ import jax.numpy as jnp
 from uaicrl_jax.risk import quantile_levels
 from uaicrl_jax.tabular import TabularModel, outcome_probabilities
 
-
 PROJECTIONS = ("mean", "midpoint")
 
 

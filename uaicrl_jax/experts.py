@@ -45,9 +45,9 @@ def solve_expert_policy(env, solver: SolverConfig) -> jax.Array:
     return state.policy
 
 
-def generate(env, episodes: int, seed: int, solver: SolverConfig = SolverConfig()) -> tuple[dict, dict]:
+def generate(env, episodes: int, seed: int, solver: SolverConfig | None = None) -> tuple[dict, dict]:
     """Sample `episodes` demonstrations; returns (arrays, metadata)."""
-    policy = solve_expert_policy(env, solver)
+    policy = solve_expert_policy(env, solver or SolverConfig())
     act = rollout.tabular_action_fn(env, policy)
     traj = jax.jit(lambda k: rollout.rollout_episodes(env, act, k, episodes, env.horizon))(jax.random.PRNGKey(seed))
     traj = jax.tree.map(np.asarray, traj)

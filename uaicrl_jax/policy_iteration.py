@@ -99,9 +99,7 @@ def _iteration(model, cost_next, spec: SolverSpec, params: SolverParams, state: 
     else:
         q_risk, start_risk = q_cost, cost_value[model.start]
 
-    multiplier = projected_ascent(
-        state.multiplier, start_risk, params.budget, params.lagrange_lr, params.lagrange_max
-    )
+    multiplier = projected_ascent(state.multiplier, start_risk, params.budget, params.lagrange_lr, params.lagrange_max)
     objective = q_reward - multiplier * q_risk + params.temperature * q_entropy
     policy = tabular.improve(objective, params.temperature)
     metrics = {

@@ -94,4 +94,3 @@ def improve(objective: jax.Array, temperature: jax.Array) -> jax.Array:
 
 def uniform_policy(num_states: int, num_actions: int) -> jax.Array:
     return jnp.full((num_states, num_actions), 1.0 / num_actions, dtype=jnp.float32)
-

@@ -1,0 +1,71 @@
+import json
+
+import pytest
+
+from uaicrl_jax.config import ConfigError, TrainConfig, from_dict, override, to_dict
+from uaicrl_jax.runner.cli import main
+
+FAST = ["--seeds", "1", "--iterations", "1", "--set", "loop.eval_episodes=5", "--set", "expert.episodes=3"]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["train", "--method", "bogus"], "method 'bogus' is not one of pi, pi-lag, dlpo, icrl"),
+        (["train", "--method", "dlpo", "--risk", "cvar", "--risk-level", "1.5"], "risk level 1.5 is outside (0, 1]"),
+        (["train", "--risk", "wang"], "risk measure 'wang' is not one of"),
+        (["train", "--random-rate", "-0.1"], "random rate -0.1 is outside [0, 1]"),
+        (["train", "--setting", "7"], "setting=7 is not one of the paper's Gridworld settings"),
+        (["train", "--seeds", "0"], "--seeds 0 must be at least 1"),
+        (["train", "--set", "solver.nope=1"], "there is no field 'nope' in solver"),
+        (["train", "--set", "solver.gamma=high"], "solver.gamma='high' is not a valid float"),
+        (["train", "--env", "maze"], "unknown environment 'maze'"),
+        (["train", "--resume"], "--resume needs --out"),
+    ],
+)
+def test_bad_input_gets_one_clear_sentence(argv, message, capsys, tmp_path):
+    assert main([*argv, *([] if "--resume" in argv else ["--out", str(tmp_path / "r")])]) == 2
+    error = capsys.readouterr().err
+    assert message in error and error.startswith("uaicrl: error: ") and error.count("\n") == 1
+
+
+def test_malformed_map_file(tmp_path, capsys):
+    path = tmp_path / "bad.map"
+    path.write_text("S..\n.?.\n..G\n")
+    assert main(["train", "--map", str(path), "--out", str(tmp_path / "r"), *FAST]) == 2
+    assert "line 2, character 2 is '?'" in capsys.readouterr().err
+
+
+def test_expert_command_and_training_with_its_file(tmp_path, capsys):
+    expert = tmp_path / "s2.npz"
+    assert main(["expert", "--setting", "2", "--random-rate", "0.001", "--episodes", "4", "--out", str(expert)]) == 0
+    assert "wrote 4 demonstrations" in capsys.readouterr().out
+    assert main(["expert", "--setting", "2", "--out", str(expert)]) == 2
+    assert "already exists; pass --overwrite" in capsys.readouterr().err
+    assert main(["train", "--setting", "1", "--expert", str(expert), "--out", str(tmp_path / "x"), *FAST]) == 2
+    assert "was made for another map" in capsys.readouterr().err
+    out = tmp_path / "ok"
+    assert main(["train", "--setting", "2", "--expert", str(expert), "--out", str(out), *FAST]) == 0
+    printed = capsys.readouterr().out
+    assert "violation_rate" in printed and "compile" in printed
+    assert json.loads((out / "config.json").read_text())["expert"]["path"] == str(expert)
+
+
+def test_user_map_trains(tmp_path):
+    path = tmp_path / "corridor.map"
+    path.write_text("S.X..\n.....\n..X.G\n")
+    out = tmp_path / "run"
+    assert main(["train", "--map", str(path), "--method", "pi-lag", "--out", str(out), *FAST]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["options"]["map"] == "S.X..\n.....\n..X.G" and results["options"]["setting"] is None
+
+
+def test_config_round_trip_and_overrides():
+    config = override(TrainConfig(), ["method=dlpo", "seeds=3,4", "constraint.hidden=32,32", "overwrite=yes"])
+    assert config.method == "dlpo" and config.seeds == (3, 4) and config.constraint.hidden == (32, 32)
+    assert config.overwrite is True
+    assert from_dict(TrainConfig, to_dict(config)) == config
+    with pytest.raises(ConfigError, match="not of the form"):
+        override(TrainConfig(), ["method"])
+    with pytest.raises(ConfigError, match="no config section 'nope'"):
+        override(TrainConfig(), ["nope.x=1"])

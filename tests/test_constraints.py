@@ -1,0 +1,56 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uaicrl_jax.constraints import ConstraintBatch, ICRLConstraint
+from uaicrl_jax.constraints.base import scale_learning_rate
+
+
+def batch_of(states, num_states=6, length=4):
+    """Trajectories (lists of visited states) as one-hot constraint inputs."""
+    obs = np.zeros((len(states), length, num_states), np.float32)
+    mask = np.zeros((len(states), length), np.float32)
+    for i, trajectory in enumerate(states):
+        obs[i, np.arange(len(trajectory)), trajectory] = 1.0
+        mask[i, : len(trajectory)] = 1.0
+    return ConstraintBatch(jnp.asarray(obs), jnp.zeros((len(states), length, 2)), jnp.asarray(mask))
+
+
+def test_icrl_separates_states_only_the_nominal_policy_visits():
+    # the expert keeps to states 0-2; the nominal policy also visits 3 and 4; state 5 is never seen
+    expert = batch_of([[0, 1, 2], [0, 2, 1], [1, 2, 0]])
+    nominal = batch_of([[0, 3, 4], [1, 3, 2], [0, 4, 2], [3, 4, 1]])
+    model = ICRLConstraint(hidden=(16,), learning_rate=1e-2, backward_iters=100, importance_sampling=False)
+    params, opt_state = model.init(jax.random.PRNGKey(0), 6, 2)
+    params, opt_state, metrics = model.fit(params, opt_state, expert, nominal, jax.random.PRNGKey(1))
+    cost = np.asarray(model.cost(params, jnp.eye(6), jnp.zeros((6, 2))))
+    assert cost[[0, 1, 2]].max() < 0.3 and cost[[3, 4]].min() > 0.7
+    assert metrics["constraint/expert_loglik"] > metrics["constraint/nominal_loglik"]
+
+
+def test_importance_weights_and_early_stop():
+    nominal = batch_of([[0, 3], [1, 2], [4, 4]])
+    model = ICRLConstraint(hidden=(8,), learning_rate=1.0, backward_iters=30, target_kl_old_new=0.05)
+    params, opt_state = model.init(jax.random.PRNGKey(0), 6, 2)
+    old_log_p = jax.nn.log_sigmoid(model.logit(params, nominal.obs, nominal.action))
+    weights, kl_old_new, kl_new_old = model.importance(params, old_log_p, nominal)
+    np.testing.assert_allclose(weights, 1.0, rtol=1e-6)
+    assert float(kl_old_new) == pytest.approx(0.0, abs=1e-6) and float(kl_new_old) == pytest.approx(0.0, abs=1e-6)
+    expert = batch_of([[0, 1], [1, 2]])
+    _, _, metrics = model.fit(params, opt_state, expert, nominal, jax.random.PRNGKey(0))
+    assert metrics["constraint/early_stopped"] == 1.0  # a huge learning rate moves past the KL target
+
+
+def test_learning_rate_decay_lives_in_the_optimiser_state():
+    model = ICRLConstraint(hidden=(4,), learning_rate=0.5)
+    _, opt_state = model.init(jax.random.PRNGKey(0), 3, 2)
+    decayed = scale_learning_rate(opt_state, 0.9)
+    assert float(decayed.hyperparams["learning_rate"]) == pytest.approx(0.45)
+
+
+def test_state_action_inputs():
+    model = ICRLConstraint(hidden=(4,), use_action=True)
+    params, _ = model.init(jax.random.PRNGKey(0), 3, 2)
+    cost = model.cost(params, jnp.ones((5, 3)), jnp.ones((5, 2)))
+    assert cost.shape == (5,) and bool(jnp.all((cost > 0) & (cost < 1)))

@@ -1,0 +1,58 @@
+import numpy as np
+import pytest
+
+import envs
+from uaicrl_jax import experts
+
+
+@pytest.fixture(scope="module")
+def expert_file(tmp_path_factory):
+    env = envs.make("gridworld", setting=1, random_rate=0.01)
+    arrays, meta = experts.generate(env, 6, seed=0)
+    return experts.save(tmp_path_factory.mktemp("experts") / "s1.npz", arrays, meta)
+
+
+def test_round_trip_and_metadata(expert_file):
+    arrays, meta = experts.load(expert_file)
+    assert meta["env"] == "gridworld" and meta["count"] == 6 and meta["observation_size"] == 2
+    assert meta["violation_rate"] == 0.0 and meta["returns_mean"] == 1.0
+    assert meta["options"]["random_rate"] == 0.01 and "package_version" in meta
+    assert arrays["lengths"].sum() == len(arrays["actions"]) == len(arrays["observations"])
+    env = envs.make("gridworld", setting=1, random_rate=0.01)
+    batch = experts.to_batch(env, arrays)
+    assert batch.obs.shape == (6, 50, 49)
+    np.testing.assert_array_equal(batch.mask.sum(axis=1), arrays["lengths"])
+    # the features are the entered cells: every trajectory ends with the goal
+    last = batch.obs[np.arange(6), arrays["lengths"] - 1]
+    assert (np.argmax(last, axis=-1) == env.goal_cell).all()
+
+
+def test_refuses_other_map_env_and_observation(expert_file):
+    _, meta = experts.load(expert_file)
+    with pytest.raises(experts.ExpertDataError, match="another map"):
+        experts.check_compatible(meta, envs.make("gridworld", setting=2), expert_file)
+    with pytest.raises(experts.ExpertDataError, match="observations of size 2"):
+        experts.check_compatible(meta, envs.make("gridworld", setting=1, observation="onehot"), expert_file)
+    with pytest.raises(experts.ExpertDataError, match="made for env 'gridworld'"):
+        fake = envs.make("gridworld", setting=1)
+        object.__setattr__(fake, "name", "gridworld-v2")
+        experts.check_compatible(meta, fake, expert_file)
+    experts.check_compatible(meta, envs.make("gridworld", setting=1, random_rate=0.001), expert_file)
+
+
+def test_reference_data_without_metadata_and_missing_files(tmp_path):
+    reference = tmp_path / "ref.npz"
+    np.savez(reference, observations=np.zeros((3, 2)), actions=np.zeros(3), lengths=np.array([3]))
+    _, meta = experts.load(reference)
+    with pytest.raises(experts.ExpertDataError, match="no uaicrl-jax metadata"):
+        experts.check_compatible(meta, envs.make("gridworld"), reference)
+    with pytest.raises(experts.ExpertDataError, match="uaicrl expert --env gridworld"):
+        experts.load(tmp_path / "missing.npz")
+
+
+def test_default_expert_is_made_once_and_cached():
+    env = envs.make("gridworld", setting=3, random_rate=0.001)
+    _, _, path = experts.load_or_make(env, None, 4, 0, experts.SolverConfig())
+    stamp = path.stat().st_mtime_ns
+    _, _, again = experts.load_or_make(env, None, 4, 0, experts.SolverConfig())
+    assert again == path and path.stat().st_mtime_ns == stamp

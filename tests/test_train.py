@@ -1,0 +1,125 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax.numpy as jnp
+import pytest
+
+from uaicrl_jax import icrl
+from uaicrl_jax.config import TrainConfig, override
+from uaicrl_jax.runner.train import TrainingError, train
+
+TINY = [
+    "seeds=0,1",
+    "loop.iterations=4",
+    "loop.iterations_per_call=2",
+    "loop.nominal_episodes=6",
+    "loop.eval_episodes=20",
+    "constraint.backward_iters=3",
+    "solver.iterations=3",
+    "expert.episodes=5",
+]
+
+
+def tiny(out, *extra):
+    return override(TrainConfig(), [*TINY, f"out={out}", *extra])
+
+
+def quiet(_):
+    pass
+
+
+@pytest.mark.parametrize("method", ["icrl", "pi-lag", "dlpo", "pi"])
+def test_outputs_of_every_method(tmp_path, method):
+    out = tmp_path / method
+    results = train(tiny(out, f"method={method}", "solver.risk_measure=cvar", "solver.risk_level=0.5"), log=quiet)
+    stored = json.loads((out / "results.json").read_text())
+    assert stored == results
+    assert stored["env"] == "gridworld" and stored["method"] == method and stored["seeds"] == [0, 1]
+    assert [row["seed"] for row in stored["per_seed"]] == [0, 1]
+    for name in ("violation_rate", "feasible_reward", "reward"):
+        assert set(stored["summary"][name]) == {"mean", "std"}
+        assert all(0.0 <= row[name] <= 1.0 for row in stored["per_seed"])
+    rows = (out / "metrics.csv").read_text().strip().splitlines()
+    assert rows[0].startswith("iteration,seed,") and len(rows) == 1 + 4 * 2
+    assert (out / "plots" / "training_curves.png").stat().st_size > 0
+    assert (out / "plots" / "cost_map.png").stat().st_size > 0
+    record = json.loads((out / "config.json").read_text())
+    assert record["config"]["method"] == method and "jax" in record["versions"]
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["compile_seconds"] > 0 and timing["run_seconds"] > 0
+
+
+def test_same_seed_same_results_and_no_overwrite(tmp_path):
+    first = train(tiny(tmp_path / "a"), log=quiet)
+    second = train(tiny(tmp_path / "b"), log=quiet)
+    assert (tmp_path / "a" / "results.json").read_text() == (tmp_path / "b" / "results.json").read_text()
+    assert first == second
+    with pytest.raises(TrainingError, match="already exists and is not empty; pass --overwrite"):
+        train(tiny(tmp_path / "a"), log=quiet)
+    train(tiny(tmp_path / "a", "overwrite=true"), log=quiet)
+
+
+def test_resume_after_interruption_gives_the_uninterrupted_result(tmp_path):
+    reference = train(tiny(tmp_path / "full"), log=quiet)
+
+    def interrupt(iteration, _):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny(tmp_path / "cut"), log=quiet, on_chunk=interrupt)
+    assert not (tmp_path / "cut" / "results.json").exists()
+    resumed = train(tiny(tmp_path / "cut", "resume=true"), log=quiet)
+    assert resumed == reference
+    assert (tmp_path / "cut" / "metrics.csv").read_text() == (tmp_path / "full" / "metrics.csv").read_text()
+    with pytest.raises(TrainingError, match="different config"):
+        train(tiny(tmp_path / "cut", "resume=true", "solver.gamma=0.9"), log=quiet)
+
+
+def test_resume_after_sigkill(tmp_path):
+    args = [
+        "--seeds",
+        "2",
+        "--iterations",
+        "6",
+        "--set",
+        "loop.iterations_per_call=1",
+        "--set",
+        "loop.eval_episodes=20",
+        "--set",
+        "expert.episodes=5",
+    ]
+    command = [sys.executable, "-m", "uaicrl_jax.runner.cli", "train", *args]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    subprocess.run([*command, "--out", str(tmp_path / "full")], check=True, capture_output=True, env=env)
+    victim = subprocess.Popen([*command, "--out", str(tmp_path / "cut")], stdout=subprocess.PIPE, env=env)
+    deadline = time.time() + 120
+    while not (tmp_path / "cut" / "checkpoints" / "2").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    victim.send_signal(signal.SIGKILL)
+    victim.wait()
+    assert not (tmp_path / "cut" / "results.json").exists()
+    subprocess.run(
+        [*command[:3], "train", "--resume", "--out", str(tmp_path / "cut")], check=True, capture_output=True, env=env
+    )
+    full, cut = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("full", "cut"))
+    assert cut == full
+
+
+def test_nan_stops_the_run_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
+    original = icrl.Program.iteration
+
+    def poisoned(self, state, params, expert):
+        new_state, metrics = original(self, state, params, expert)
+        metrics["constraint/loss"] = metrics["constraint/loss"] + jnp.where(state.iteration >= 2, jnp.nan, 0.0)
+        return new_state, metrics
+
+    monkeypatch.setattr(icrl.Program, "iteration", poisoned)
+    with pytest.raises(TrainingError, match=r"non-finite values in iterations 3-4: \['constraint/loss'\]") as error:
+        train(tiny(tmp_path / "nan"), log=quiet)
+    assert "last good checkpoint (iteration 2)" in str(error.value)
+    assert sorted(p.name for p in (tmp_path / "nan" / "checkpoints").iterdir()) == ["2"]
+    assert not (tmp_path / "nan" / "results.json").exists()

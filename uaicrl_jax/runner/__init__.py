@@ -1,0 +1,1 @@
+"""Orchestration around the compiled loop: CLI, checkpoints, logging, plots."""

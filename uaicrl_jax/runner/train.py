@@ -1,0 +1,265 @@
+"""`train(config) -> results`: the whole run around the compiled loop.
+
+Prepare the run directory, load or make the expert data, compile the chunk of
+`iterations_per_call` ICRL iterations (seeds vmapped), run chunk after chunk with a metrics
+CSV, a progress line and a checkpoint after each, then evaluate the final policies on fresh
+episodes with the true constraint and write `results.json` and the plots.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import shutil
+import subprocess
+import time
+from datetime import datetime
+from importlib import metadata
+from pathlib import Path
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from uaicrl_jax import __version__, experts, icrl
+from uaicrl_jax.config import ConfigError, TrainConfig, from_dict, to_dict, validate
+from uaicrl_jax.runner import plots
+from uaicrl_jax.runner.checkpoint import Checkpoints
+from uaicrl_jax.runner.logging import MetricsCSV, progress_line, read_metrics, write_json
+
+EVAL_STREAM = 2**31 - 1  # folded into each seed's key for the evaluation episodes
+SUMMARY_METRICS = ("violation_rate", "feasible_reward", "reward", "reward_valid")
+
+
+class TrainingError(RuntimeError):
+    """The run stopped: a non-finite value, or a run directory that cannot be used."""
+
+
+def make_env(config: TrainConfig):
+    e = config.env
+    try:
+        return envs.make(
+            e.name,
+            setting=e.setting,
+            random_rate=e.random_rate,
+            map_file=e.map_file,
+            horizon=e.horizon,
+            observation=e.observation,
+        )
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+
+
+def default_out(config: TrainConfig) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{config.env.name}-{config.method}-{stamp}"
+
+
+def load_run_config(out: Path) -> TrainConfig:
+    """The resolved config a run directory was started with."""
+    path = Path(out) / "config.json"
+    if not path.is_file():
+        raise TrainingError(f"{str(out)!r} holds no run to resume (no config.json); start it without --resume")
+    stored = json.loads(path.read_text())["config"]
+    return from_dict(TrainConfig, stored)
+
+
+def prepare_directory(out: Path, config: TrainConfig) -> None:
+    """Refuse to touch a user's files unless --overwrite or --resume says so."""
+    occupied = out.exists() and any(out.iterdir())
+    if config.resume:
+        stored = load_run_config(out)
+        mine, theirs = to_dict(dataclasses.replace(config, resume=False, overwrite=False)), to_dict(stored)
+        for section in ("loop",):
+            mine[section].pop("iterations"), theirs[section].pop("iterations")
+        for key in ("out", "resume", "overwrite"):
+            mine.pop(key), theirs.pop(key)
+        if mine != theirs:
+            differing = sorted(k for k in mine if mine[k] != theirs[k])
+            raise TrainingError(
+                f"{str(out)!r} was started with a different config ({', '.join(differing)} differ); "
+                "resume it with the same settings (only loop.iterations may change)"
+            )
+        return
+    if occupied and not config.overwrite:
+        raise TrainingError(
+            f"run directory {str(out)!r} already exists and is not empty; "
+            "pass --overwrite to replace it or --resume to continue it"
+        )
+    if occupied:
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def versions() -> dict[str, str]:
+    found = {"uaicrl-jax": __version__, "python": platform.python_version()}
+    for name in ("jax", "jaxlib", "flax", "optax", "orbax-checkpoint", "numpy"):
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            found[name] = "not installed"
+    try:
+        root = Path(__file__).resolve().parents[2]
+        found["git"] = (
+            subprocess.run(
+                ["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
+            ).stdout.strip()
+            or "unknown"
+        )
+    except (OSError, subprocess.SubprocessError):
+        found["git"] = "unknown"
+    return found
+
+
+def _non_finite(tree) -> list[str]:
+    bad = []
+    for path, leaf in jax.tree_util.tree_leaves_with_path(tree):
+        leaf = np.asarray(leaf)
+        if np.issubdtype(leaf.dtype, np.floating) and not np.all(np.isfinite(leaf)):
+            bad.append(jax.tree_util.keystr(path))
+    return bad
+
+
+def _summary(values: list[float]) -> dict[str, float]:
+    return {"mean": float(np.mean(values)), "std": float(np.std(values))}
+
+
+def train(
+    config: TrainConfig,
+    log: Callable[[str], None] = print,
+    on_chunk: Callable[[int, dict], None] | None = None,
+) -> dict:
+    """Run one configuration (all its seeds in one compiled program) and return its results."""
+    validate(config)
+    env = make_env(config)
+    out = Path(config.out) if config.out else default_out(config)
+    config = dataclasses.replace(config, out=str(out))
+    prepare_directory(out, config)
+
+    expert_arrays, expert_meta, expert_path = experts.load_or_make(
+        env, config.expert.path, config.expert.episodes, config.expert.seed, config.solver
+    )
+    expert_batch = experts.to_batch(env, expert_arrays)
+    program = icrl.build(config, env)
+    params = icrl.dynamic_params(config)
+    seeds = list(config.seeds)
+    seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
+    states = jax.vmap(program.init)(seed_keys)
+
+    checkpoints = Checkpoints(out / "checkpoints")
+    metrics_csv = MetricsCSV(out / "metrics.csv")
+    done = 0
+    if config.resume:
+        latest = checkpoints.latest()
+        if latest is not None:
+            states = checkpoints.restore(latest, states)
+            done = latest
+        metrics_csv.truncate(done)
+        log(f"resuming {out} at iteration {done}")
+    run_record = {
+        "config": to_dict(config),
+        "versions": versions(),
+        "expert": {"path": str(expert_path), **expert_meta},
+    }
+    write_json(out / "config.json", run_record)
+
+    total, per_call = config.loop.iterations, config.loop.iterations_per_call
+    compiled, compile_seconds, run_seconds, env_steps = {}, 0.0, 0.0, 0.0
+    try:
+        while done < total:
+            length = min(per_call, total - done)
+            if length not in compiled:
+                start = time.perf_counter()
+                compiled[length] = jax.jit(program.chunk(length)).lower(states, params, expert_batch).compile()
+                compile_seconds += time.perf_counter() - start
+            start = time.perf_counter()
+            new_states, chunk_metrics = compiled[length](states, params, expert_batch)
+            chunk_metrics = jax.tree.map(np.asarray, jax.block_until_ready(chunk_metrics))
+            seconds = time.perf_counter() - start
+            bad = _non_finite(chunk_metrics) + _non_finite(new_states)
+            if bad:
+                raise TrainingError(
+                    f"non-finite values in iterations {done + 1}-{done + length}: {', '.join(bad[:5])}; "
+                    f"the last good checkpoint (iteration {done}) is kept in {out / 'checkpoints'}"
+                )
+            states = new_states
+            metrics_csv.append(done + 1, seeds, chunk_metrics)
+            done += length
+            checkpoints.save(done, states)
+            run_seconds += seconds
+            steps = float(chunk_metrics["train/env_steps"].sum())
+            env_steps += steps
+            log(progress_line(done, total, steps / max(seconds, 1e-9), chunk_metrics))
+            if on_chunk is not None:
+                on_chunk(done, chunk_metrics)
+    finally:
+        checkpoints.close()
+
+    results = evaluate(program, states, config, seeds, env)
+    write_json(out / "results.json", results)
+    timing = {
+        "compile_seconds": compile_seconds,
+        "run_seconds": run_seconds,
+        "env_steps": env_steps,
+        "env_steps_per_second": env_steps / max(run_seconds, 1e-9),
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+    }
+    write_json(out / "timing.json", timing)
+    write_plots(program, states, config, env, expert_arrays, out)
+    log(summary_table(results, compile_seconds, run_seconds, out))
+    return results
+
+
+def evaluate(program: icrl.Program, states, config: TrainConfig, seeds: list[int], env) -> dict:
+    """Final policies on fresh episodes with the true constraint: results.json's content."""
+    keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.PRNGKey(s), EVAL_STREAM))(jnp.asarray(seeds))
+    temperature = jnp.float32(config.solver.eval_temperature)
+    episodes = config.loop.eval_episodes
+    per_episode = jax.jit(jax.vmap(lambda s, k: program.evaluate(s, k, episodes, temperature)))(states, keys)
+    per_episode = jax.tree.map(np.asarray, per_episode)
+    per_seed = [
+        {"seed": seed, **{name: float(per_episode[name][i].mean()) for name in SUMMARY_METRICS}}
+        for i, seed in enumerate(seeds)
+    ]
+    options = {**env.options(), "setting": config.env.setting if config.env.map_file is None else None}
+    if program.method.distributional:
+        options.update(risk=config.solver.risk_measure, risk_level=config.solver.risk_level)
+    return {
+        "env": env.name,
+        "method": config.method,
+        "options": options,
+        "seeds": seeds,
+        "eval_episodes": episodes,
+        "per_seed": per_seed,
+        "summary": {name: _summary([row[name] for row in per_seed]) for name in SUMMARY_METRICS},
+    }
+
+
+def write_plots(program: icrl.Program, states, config: TrainConfig, env, expert_arrays: dict, out: Path) -> None:
+    plot_dir = out / "plots"
+    plot_dir.mkdir(exist_ok=True)
+    title = f"{config.method} on {env.name}"
+    plots.training_curves(read_metrics(out / "metrics.csv"), title, plot_dir / "training_curves.png")
+    cost = np.asarray(jax.vmap(program.cost_per_cell)(states.constraint_params)).mean(axis=0)
+    visits = np.bincount(
+        np.asarray(env.cell_of(jnp.asarray(expert_arrays["next_observations"]))), minlength=env.num_states
+    ).astype(float)
+    label = {"learned": "learned cost (mean over seeds)", "true": "true cost used by the solver"}
+    plots.cost_map(
+        env, cost, visits, label.get(program.method.cost_source, "no cost (unconstrained)"), plot_dir / "cost_map.png"
+    )
+
+
+def summary_table(results: dict, compile_seconds: float, run_seconds: float, out: Path) -> str:
+    seeds = len(results["seeds"])
+    lines = [
+        f"\n{results['method']} on {results['env']}: {seeds} seeds x {results['eval_episodes']} evaluation episodes",
+        f"{'metric':<18}{'mean':>10}{'std':>10}",
+    ]
+    lines += [f"{name:<18}{s['mean']:>10.3f}{s['std']:>10.3f}" for name, s in results["summary"].items()]
+    lines.append(f"compile {compile_seconds:.1f} s, run {run_seconds:.1f} s; outputs in {out}")
+    return "\n".join(lines)
