@@ -11,7 +11,7 @@ FAST = ["--seeds", "1", "--iterations", "1", "--set", "loop.eval_episodes=5", "-
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["train", "--method", "bogus"], "method 'bogus' is not one of pi, pi-lag, dlpo, icrl"),
+        (["train", "--method", "bogus"], "method 'bogus' is not one of pi, pi-lag, dlpo, gacl, bc2l, icrl, vicrl,"),
         (["train", "--method", "dlpo", "--risk", "cvar", "--risk-level", "1.5"], "risk level 1.5 is outside (0, 1]"),
         (["train", "--risk", "wang"], "risk measure 'wang' is not one of"),
         (["train", "--random-rate", "-0.1"], "random rate -0.1 is outside [0, 1]"),

@@ -1,3 +1,5 @@
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -54,3 +56,56 @@ def test_state_action_inputs():
     params, _ = model.init(jax.random.PRNGKey(0), 3, 2)
     cost = model.cost(params, jnp.ones((5, 3)), jnp.ones((5, 2)))
     assert cost.shape == (5,) and bool(jnp.all((cost > 0) & (cost < 1)))
+
+
+from uaicrl_jax.constraints.bc2l import BC2LConstraint  # noqa: E402
+from uaicrl_jax.constraints.gacl import GACLDiscriminator  # noqa: E402
+from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint  # noqa: E402
+from uaicrl_jax.constraints.vicrl import VICRLConstraint, beta_kl  # noqa: E402
+
+EXPERT = [[0, 1, 2], [0, 2, 1], [1, 2, 0]]
+NOMINAL = [[0, 3, 4], [1, 3, 2], [0, 4, 2], [3, 4, 1]]
+
+
+def fitted_costs(model, iterations=150):
+    model = dataclasses.replace(model, backward_iters=iterations)
+    params, opt_state = model.init(jax.random.PRNGKey(0), 6, 2)
+    params, _, metrics = model.fit(params, opt_state, batch_of(EXPERT), batch_of(NOMINAL), jax.random.PRNGKey(1))
+    return model, params, np.asarray(model.cost(params, jnp.eye(6), jnp.zeros((6, 2)))), metrics
+
+
+@pytest.mark.parametrize(
+    "model",
+    [
+        BC2LConstraint(hidden=(16,), learning_rate=1e-2),
+        VICRLConstraint(hidden=(16,), learning_rate=1e-2, prior=(9.0, 1.0)),
+        MCDropoutConstraint(hidden=(32,), learning_rate=1e-2, importance_sampling=False),
+    ],
+    ids=["bc2l", "vicrl", "uaicrl"],
+)
+def test_every_model_separates_nominal_only_states(model):
+    _, _, cost, _ = fitted_costs(model)
+    assert cost[[0, 1, 2]].max() < 0.35 and cost[[3, 4]].min() > 0.6
+
+
+def test_gacl_penalty_is_minus_log_discriminator():
+    model, params, cost, _ = fitted_costs(GACLDiscriminator(hidden=(16,), learning_rate=1e-2))
+    feasible = 1.0 - np.asarray(BC2LConstraint.cost(model, params, jnp.eye(6), jnp.zeros((6, 2))))
+    np.testing.assert_allclose(cost, -np.log(feasible), rtol=1e-4)
+    # the per-step classifier's optimum: p(s) = (n_e(s)/9) / (n_e(s)/9 + n_n(s)/12) = 2/3 on states 0-2
+    np.testing.assert_allclose(cost[[0, 1, 2]], -np.log(2 / 3), atol=0.02)
+    assert cost[[3, 4]].min() > 2.0
+
+
+def test_beta_kl_closed_form():
+    assert float(beta_kl(jnp.float32(2.0), jnp.float32(3.0), 2.0, 3.0)) == pytest.approx(0.0, abs=1e-6)
+    # KL(Beta(1,1) || Beta(2,1)) = log(1/2) - E_U[log 2x] ... = 1 - log 2
+    assert float(beta_kl(jnp.float32(1.0), jnp.float32(1.0), 2.0, 1.0)) == pytest.approx(1 - np.log(2), abs=1e-5)
+
+
+def test_mc_dropout_mutual_information_is_larger_off_the_data():
+    model, params, _, metrics = fitted_costs(MCDropoutConstraint(hidden=(64, 64), learning_rate=1e-2, dropout_rate=0.3))
+    seen = batch_of([[0, 1, 2, 3]], length=4)
+    unseen = batch_of([[5, 5, 5, 5]], length=4)
+    assert float(model.mutual_information(params, unseen)) > 2 * float(model.mutual_information(params, seen))
+    assert np.isfinite(metrics["constraint/mutual_information_nominal"])

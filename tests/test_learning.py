@@ -15,3 +15,22 @@ def test_icrl_learns_to_avoid_the_constraint_the_unconstrained_solver_violates(t
     assert unconstrained["violation_rate"]["mean"] > 0.9  # the short way crosses the constrained row
     assert inferred["violation_rate"]["mean"] < 0.25 * unconstrained["violation_rate"]["mean"]
     assert inferred["feasible_reward"]["mean"] > unconstrained["feasible_reward"]["mean"] + 0.3
+
+
+def test_uaicrl_avoids_the_constraint_and_recovers_the_constrained_cells(tmp_path):
+    from uaicrl_jax.config import method_config
+
+    out = tmp_path / "uaicrl"
+    results = train(method_config("uaicrl", [f"out={out}", "loop.eval_episodes=100"]), log=lambda _: None)
+    unconstrained = run(tmp_path, "pi")
+    assert results["summary"]["violation_rate"]["mean"] < 0.25 * unconstrained["violation_rate"]["mean"]
+    import numpy as np
+
+    from uaicrl_jax.runner.logging import read_metrics
+
+    table = read_metrics(out / "metrics.csv")
+    final = {name: values[-1] for name, values in table.items()}
+    # learned cost above 0.5 on the constrained cells, on average over seeds
+    assert np.mean(final["constraint/cost_constrained_cells"]) > 0.5
+    # and below 0.5 on the free cells the expert walks through
+    assert np.mean(final["constraint/cost_expert_cells"]) < 0.5

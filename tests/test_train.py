@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import pytest
 
 from uaicrl_jax import icrl
-from uaicrl_jax.config import TrainConfig, override
+from uaicrl_jax.config import METHODS, method_config
 from uaicrl_jax.runner.train import TrainingError, train
 
 TINY = [
@@ -21,21 +21,24 @@ TINY = [
     "constraint.backward_iters=3",
     "solver.iterations=3",
     "expert.episodes=5",
+    "ftg.expert_steps=10",
+    "ftg.nominal_steps=3",
+    "ftg.generated=3",
 ]
 
 
-def tiny(out, *extra):
-    return override(TrainConfig(), [*TINY, f"out={out}", *extra])
+def tiny(out, *extra, method="icrl"):
+    return method_config(method, [*TINY, f"out={out}", *extra])
 
 
 def quiet(_):
     pass
 
 
-@pytest.mark.parametrize("method", ["icrl", "pi-lag", "dlpo", "pi"])
+@pytest.mark.parametrize("method", METHODS)
 def test_outputs_of_every_method(tmp_path, method):
     out = tmp_path / method
-    results = train(tiny(out, f"method={method}", "solver.risk_measure=cvar", "solver.risk_level=0.5"), log=quiet)
+    results = train(tiny(out, method=method), log=quiet)
     stored = json.loads((out / "results.json").read_text())
     assert stored == results
     assert stored["env"] == "gridworld" and stored["method"] == method and stored["seeds"] == [0, 1]

@@ -11,6 +11,7 @@ _API = {
     "train": ("uaicrl_jax.runner.train", "train"),
     "TrainConfig": ("uaicrl_jax.config", "TrainConfig"),
     "override": ("uaicrl_jax.config", "override"),
+    "method_config": ("uaicrl_jax.config", "method_config"),
     "make_expert": ("uaicrl_jax.experts", "generate"),
 }
 
@@ -25,4 +26,4 @@ def __getattr__(name: str):
     return getattr(importlib.import_module(module), attribute)
 
 
-__all__ = ["TrainConfig", "make_expert", "override", "train"]
+__all__ = ["TrainConfig", "make_expert", "method_config", "override", "train"]

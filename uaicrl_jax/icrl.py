@@ -3,12 +3,16 @@
     iteration(state, params, expert) -> (state, metrics)
 
 1. the per-cell cost the solver sees: none (`pi`), the true constraint (`pi-lag`, `dlpo`) or the
-   learned model's c(s') = 1 - p(feasible | s') (`icrl`);
-2. forward: Lagrangian policy iteration under the known model (distributional for `dlpo`);
+   learned model's cost c(s') (every other method; for GACL -log D(s') with a fixed multiplier 1,
+   i.e. a reward penalty);
+2. forward: Lagrangian policy iteration under the known model (distributional for `dlpo`,
+   `uaicrl`, `uaicrl-nda`);
 3. sample nominal trajectories with the soft (maximum-entropy) policy in the environment;
-4. backward: `fit` the constraint model on expert vs nominal trajectories (learned methods only),
-   then decay its learning rate;
-5. metrics of the nominal episodes with the TRUE constraint, solver and model diagnostics.
+4. augment (`uaicrl`, `uaicrl-nrs`): refit the nominal flow, generate I trajectories with each
+   flow and add them to the expert and nominal sets (Algorithm 1);
+5. backward: `fit` the constraint model on the (augmented) expert vs nominal trajectories
+   (learned methods only), then decay its learning rate;
+6. metrics of the nominal episodes with the TRUE constraint, solver and model diagnostics.
 
 `chunk(length)` scans `length` iterations inside one compiled call and vmaps it over seeds, so a
 run is a handful of calls with logging and checkpoints in between. Nothing inside touches the host.
@@ -27,21 +31,44 @@ from uaicrl_jax import metrics, policy_iteration, rollout, tabular
 from uaicrl_jax.config import TrainConfig
 from uaicrl_jax.constraints import ConstraintBatch, ICRLConstraint
 from uaicrl_jax.constraints.base import scale_learning_rate
+from uaicrl_jax.constraints.bc2l import BC2LConstraint
+from uaicrl_jax.constraints.gacl import GACLDiscriminator
+from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint
+from uaicrl_jax.constraints.vicrl import VICRLConstraint
+from uaicrl_jax.ftg.discrete import DiscreteFTG, entered_cells, novel_fraction
 
 
 @dataclasses.dataclass(frozen=True)
 class Method:
     name: str
     cost_source: str  # "none" | "true" | "learned"
-    distributional: bool
+    distributional: bool = False  # the distributional (risk-sensitive) solver
+    model: str = "icrl"  # constraint model, for learned costs
+    augment: bool = False  # FTG data augmentation
+    fixed_multiplier: float | None = None  # GACL: a reward penalty, no dual update
 
 
 METHODS = {
-    "pi": Method("pi", "none", False),
-    "pi-lag": Method("pi-lag", "true", False),
-    "dlpo": Method("dlpo", "true", True),
-    "icrl": Method("icrl", "learned", False),
+    "pi": Method("pi", "none"),
+    "pi-lag": Method("pi-lag", "true"),
+    "dlpo": Method("dlpo", "true", distributional=True),
+    "gacl": Method("gacl", "learned", model="gacl", fixed_multiplier=1.0),
+    "bc2l": Method("bc2l", "learned", model="bc2l"),
+    "icrl": Method("icrl", "learned", model="icrl"),
+    "vicrl": Method("vicrl", "learned", model="vicrl"),
+    "uaicrl": Method("uaicrl", "learned", distributional=True, model="mc_dropout", augment=True),
+    "uaicrl-nrs": Method("uaicrl-nrs", "learned", model="mc_dropout", augment=True),
+    "uaicrl-nda": Method("uaicrl-nda", "learned", distributional=True, model="mc_dropout"),
 }
+
+
+@struct.dataclass
+class FlowState:
+    """The FTG flows: F_e (trained once on the demonstrations) and F_hat (every iteration)."""
+
+    expert_params: Any
+    nominal_params: Any
+    nominal_opt_state: Any
 
 
 @struct.dataclass
@@ -49,6 +76,7 @@ class LoopState:
     solver: policy_iteration.SolverState
     constraint_params: Any
     constraint_opt_state: Any
+    flows: FlowState | None
     key: jax.Array
     iteration: jax.Array
 
@@ -62,14 +90,14 @@ class DynamicParams:
 
 
 def dynamic_params(config: TrainConfig) -> DynamicParams:
-    s = config.solver
-    unconstrained = METHODS[config.method].cost_source == "none"
+    s, method = config.solver, METHODS[config.method]
+    no_dual_update = method.cost_source == "none" or method.fixed_multiplier is not None
     return DynamicParams(
         solver=policy_iteration.SolverParams(
             gamma=jnp.float32(s.gamma),
             temperature=jnp.float32(s.temperature),
             budget=jnp.float32(s.budget),
-            lagrange_lr=jnp.float32(0.0 if unconstrained else s.lagrange_lr),
+            lagrange_lr=jnp.float32(0.0 if no_dual_update else s.lagrange_lr),
             lagrange_max=jnp.float32(s.lagrange_max),
             risk_level=jnp.float32(s.risk_level),
         ),
@@ -79,14 +107,17 @@ def dynamic_params(config: TrainConfig) -> DynamicParams:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Program:
-    """Everything static about a run: env, method, shapes, loop lengths."""
+    """Everything static about a run: env, method, models, shapes, loop lengths."""
 
     env: Any
     method: Method
     solver_spec: policy_iteration.SolverSpec
-    constraint: ICRLConstraint
+    constraint: Any  # a constraints.ConstraintModel
     nominal_episodes: int
     initial_multiplier: float
+    ftg: DiscreteFTG | None = None
+    generated: int = 0  # I: trajectories generated by each flow per iteration
+    generated_weight: float = 1.0  # weight of a generated step in the constraint objective
 
     @property
     def model(self) -> tabular.TabularModel:
@@ -109,20 +140,58 @@ class Program:
             return self.learned_cost(constraint_params)
         return jnp.zeros(self.env.num_states)
 
-    def init(self, seed_key: jax.Array) -> LoopState:
-        constraint_key, loop_key = jax.random.split(seed_key)
+    def init(self, seed_key: jax.Array, expert: ConstraintBatch) -> LoopState:
+        constraint_key, flow_key, loop_key = jax.random.split(seed_key, 3)
         params, opt_state = self.constraint.init(constraint_key, self.env.num_states, self.env.action_size)
-        multiplier = 0.0 if self.method.cost_source == "none" else self.initial_multiplier
+        if self.method.fixed_multiplier is not None:
+            multiplier = self.method.fixed_multiplier
+        else:
+            multiplier = 0.0 if self.method.cost_source == "none" else self.initial_multiplier
+        flows = None
+        if self.ftg is not None:  # Algorithm 1: F_e is fitted to the demonstrations before the loop
+            expert_key, nominal_key = jax.random.split(flow_key)
+            expert_params, expert_opt = self.ftg.init(expert_key)
+            expert_params, _, _ = self.ftg.fit(
+                expert_params, expert_opt, batch_cells(expert), expert.mask, self.ftg.expert_steps
+            )
+            flows = FlowState(expert_params, *self.ftg.init(nominal_key))
         return LoopState(
             solver=policy_iteration.init_state(self.model, self.solver_spec, multiplier),
             constraint_params=params,
             constraint_opt_state=opt_state,
+            flows=flows,
             key=loop_key,
             iteration=jnp.zeros((), jnp.int32),
         )
 
+    def augment(self, flows: FlowState, traj: rollout.Transition, expert: ConstraintBatch, key: jax.Array):
+        """FTG: refit F_hat on the new nominal trajectories, generate I trajectories with each flow,
+        and return the augmented expert and nominal sets D_e^G, D_hat^G with the new flow state."""
+        nominal_cells = entered_cells(self.env, traj)
+        nominal_params, nominal_opt, flow_loss = self.ftg.fit(
+            flows.nominal_params, flows.nominal_opt_state, nominal_cells, traj.valid, self.ftg.nominal_steps
+        )
+        expert_key, nominal_key = jax.random.split(key)
+        made_expert = self.ftg.generate(flows.expert_params, expert_key, self.generated)
+        made_nominal = self.ftg.generate(nominal_params, nominal_key, self.generated)
+        augmented = []
+        for data, made in ((expert, made_expert), (self.to_batch(traj), made_nominal)):
+            extra = self.to_batch(made)
+            extra = extra._replace(mask=extra.mask * self.generated_weight)
+            augmented.append(jax.tree.map(lambda a, b: jnp.concatenate([a, b]), data, extra))
+        ftg_metrics = {
+            "ftg/nominal_flow_loss": flow_loss,
+            "ftg/novel_expert": novel_fraction(entered_cells(self.env, made_expert), batch_cells(expert)),
+            "ftg/novel_nominal": novel_fraction(entered_cells(self.env, made_nominal), nominal_cells),
+            "ftg/generated_expert_violation": jnp.mean(jnp.sum(made_expert.cost, axis=-1) > 0),
+        }
+        return FlowState(flows.expert_params, nominal_params, nominal_opt), *augmented, ftg_metrics
+
+    def to_batch(self, traj: rollout.Transition) -> ConstraintBatch:
+        return ConstraintBatch(*self.env.constraint_inputs(traj.obs, traj.action, traj.next_obs), traj.valid)
+
     def iteration(self, state: LoopState, params: DynamicParams, expert: ConstraintBatch):
-        key, rollout_key, fit_key = jax.random.split(state.key, 3)
+        key, rollout_key, fit_key, flow_key = jax.random.split(state.key, 4)
         cost_next = self.cost_per_cell(state.constraint_params)
 
         # FORWARD: constrained policy optimisation against the current cost
@@ -136,18 +205,23 @@ class Program:
         step_metrics = {**metrics.summarize(traj, "train/"), **solver_metrics}
         step_metrics["train/env_steps"] = jnp.sum(traj.valid)
 
-        # BACKWARD: constraint inference
-        constraint_params, opt_state = state.constraint_params, state.constraint_opt_state
+        # AUGMENT (FTG) and BACKWARD: constraint inference
+        constraint_params, opt_state, flows = state.constraint_params, state.constraint_opt_state, state.flows
         if self.method.cost_source == "learned":
-            nominal = ConstraintBatch(*self.env.constraint_inputs(traj.obs, traj.action, traj.next_obs), traj.valid)
+            expert_set, nominal_set = expert, self.to_batch(traj)
+            if self.ftg is not None:
+                flows, expert_set, nominal_set, ftg_metrics = self.augment(flows, traj, expert, flow_key)
+                step_metrics.update(ftg_metrics)
             constraint_params, opt_state, fit_metrics = self.constraint.fit(
-                constraint_params, opt_state, expert, nominal, fit_key
+                constraint_params, opt_state, expert_set, nominal_set, fit_key
             )
             opt_state = scale_learning_rate(opt_state, params.constraint_lr_decay)
             step_metrics.update(fit_metrics)
-            step_metrics.update(cost_map_metrics(self.learned_cost(constraint_params), self.true_cost))
+            step_metrics.update(
+                cost_map_metrics(self.learned_cost(constraint_params), self.true_cost, batch_cells(expert).ravel())
+            )
 
-        new_state = LoopState(solver_state, constraint_params, opt_state, key, state.iteration + 1)
+        new_state = LoopState(solver_state, constraint_params, opt_state, flows, key, state.iteration + 1)
         return new_state, step_metrics
 
     def chunk(self, length: int) -> Callable:
@@ -168,20 +242,64 @@ class Program:
         return metrics.per_episode(traj)
 
 
-def cost_map_metrics(learned: jax.Array, true: jax.Array) -> dict[str, jax.Array]:
-    """Mean learned cost on the truly constrained and on the free cells; share classified right at 0.5."""
+def batch_cells(batch: ConstraintBatch) -> jax.Array:
+    """(N, T) entered cells of a Gridworld constraint batch (one-hot features), -1 on padding."""
+    return jnp.where(batch.mask > 0, jnp.argmax(batch.obs, axis=-1), -1)
+
+
+def cost_map_metrics(learned: jax.Array, true: jax.Array, expert_cells: jax.Array) -> dict[str, jax.Array]:
+    """Mean learned cost on the truly constrained cells, on the free cells, and on the free cells
+    the demonstrations enter; the share of cells classified right at 0.5."""
     constrained, free = true > 0.5, true <= 0.5
+    visited = jnp.zeros_like(true, dtype=bool).at[jnp.maximum(expert_cells, 0)].max(expert_cells >= 0) & free
     mean_on = lambda mask: jnp.sum(learned * mask) / jnp.maximum(jnp.sum(mask), 1)  # noqa: E731
     return {
         "constraint/cost_constrained_cells": mean_on(constrained),
         "constraint/cost_free_cells": mean_on(free),
+        "constraint/cost_expert_cells": mean_on(visited),
         "constraint/cell_accuracy": jnp.mean((learned > 0.5) == constrained),
     }
 
 
+def constraint_model(config: TrainConfig, name: str):
+    c = config.constraint
+    common = dict(
+        hidden=tuple(c.hidden),
+        learning_rate=c.learning_rate,
+        backward_iters=c.backward_iters,
+        reg_coeff=c.reg_coeff,
+        importance_sampling=c.importance_sampling,
+        target_kl_old_new=c.target_kl_old_new,
+        target_kl_new_old=c.target_kl_new_old,
+        one_hot_inputs=True,  # Gridworld constraint inputs are one-hot cells
+    )
+    if name == "bc2l":
+        return BC2LConstraint(**common)
+    if name == "gacl":
+        return GACLDiscriminator(**common)
+    if name == "vicrl":
+        return VICRLConstraint(**common, prior=tuple(c.vicrl_prior), kl_coeff=c.vicrl_kl_coeff)
+    if name == "mc_dropout":
+        return MCDropoutConstraint(
+            **common, dropout_rate=c.dropout_rate, num_masks=c.num_masks, entropy_coeff=c.entropy_coeff
+        )
+    return ICRLConstraint(**common)
+
+
 def build(config: TrainConfig, env) -> Program:
-    s, c = config.solver, config.constraint
+    s, f = config.solver, config.ftg
     method = METHODS[config.method]
+    ftg = None
+    if method.augment:
+        ftg = DiscreteFTG(
+            env,
+            hidden=tuple(f.hidden),
+            learning_rate=f.learning_rate,
+            eps=f.eps,
+            reward_scale=f.reward_scale,
+            expert_steps=f.expert_steps,
+            nominal_steps=f.nominal_steps,
+        )
     return Program(
         env=env,
         method=method,
@@ -193,15 +311,10 @@ def build(config: TrainConfig, env) -> Program:
             dp_sweeps=s.dp_sweeps,
             projection=s.projection,
         ),
-        constraint=ICRLConstraint(
-            hidden=tuple(c.hidden),
-            learning_rate=c.learning_rate,
-            backward_iters=c.backward_iters,
-            reg_coeff=c.reg_coeff,
-            importance_sampling=c.importance_sampling,
-            target_kl_old_new=c.target_kl_old_new,
-            target_kl_new_old=c.target_kl_new_old,
-        ),
+        constraint=constraint_model(config, method.model),
         nominal_episodes=config.loop.nominal_episodes,
         initial_multiplier=s.lagrange_init,
+        ftg=ftg,
+        generated=f.generated,
+        generated_weight=f.generated_weight,
     )

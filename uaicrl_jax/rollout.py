@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -21,7 +21,7 @@ class Transition(NamedTuple):
     valid: jax.Array  # 1 for steps taken before the episode ended
 
 
-ActionFn = Callable[[jax.Array, jax.Array], jax.Array]  # (key, obs) -> action
+ActionFn = Callable[[jax.Array, Any], jax.Array]  # (key, env state) -> action
 
 
 def rollout_episodes(env, action_fn: ActionFn, key: jax.Array, num_episodes: int, horizon: int) -> Transition:
@@ -32,7 +32,7 @@ def rollout_episodes(env, action_fn: ActionFn, key: jax.Array, num_episodes: int
         state = env.reset(reset_key)
 
         def step(state, step_key):
-            action = action_fn(step_key, state.obs)
+            action = action_fn(step_key, state)
             next_state = env.step(state, action)
             valid = 1.0 - state.done
             transition = Transition(
@@ -56,8 +56,8 @@ def rollout_episodes(env, action_fn: ActionFn, key: jax.Array, num_episodes: int
 def tabular_action_fn(env, policy: jax.Array) -> ActionFn:
     """Sample actions from a (S, A) table indexed by the env's cell."""
 
-    def act(key, obs):
-        probs = policy[env.cell_of(obs)]
+    def act(key, state):
+        probs = policy[env.cell_of(state.obs)]
         return jax.random.categorical(key, jnp.log(jnp.maximum(probs, 1e-30))).astype(jnp.int32)
 
     return act

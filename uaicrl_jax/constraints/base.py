@@ -12,7 +12,7 @@ maximum-entropy likelihood (Eq. 2-3, 8) is a sum over each trajectory's steps.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple, Protocol
+from typing import Any, Callable, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -51,3 +51,51 @@ def scale_learning_rate(opt_state: Any, factor: jax.Array) -> Any:
 
 def masked_mean(values: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.sum(values * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+
+
+def trajectory_loglik(log_p: jax.Array, batch: ConstraintBatch, weights: jax.Array | None = None) -> jax.Array:
+    """mean_j w_j sum_t mask log p: the trajectory log-likelihood term of Eq. 2-3 and 8."""
+    per_trajectory = jnp.sum(log_p * batch.mask, axis=-1)
+    return jnp.mean(per_trajectory if weights is None else weights * per_trajectory)
+
+
+def full_batch_steps(
+    loss_fn: Callable[[Any, jax.Array, jax.Array], tuple[jax.Array, dict]],
+    params: Any,
+    opt_state: Any,
+    optimiser: optax.GradientTransformation,
+    iterations: int,
+    key: jax.Array,
+    num_weights: int,
+    importance_fn: Callable[[Any], tuple[jax.Array, jax.Array]] | None = None,
+) -> tuple[Any, Any, dict[str, jax.Array]]:
+    """`iterations` Adam steps on `loss_fn(params, weights, key) -> (loss, metrics)`.
+
+    With `importance_fn(params) -> (weights (num_weights,), stop)` the nominal trajectories are
+    reweighted each step and updating stops for good once `stop` is first true.
+    """
+
+    def update(carry, step_key):
+        params, opt_state, stopped = carry
+        weights = jnp.ones(num_weights)
+        if importance_fn is not None:
+            weights, stop_now = importance_fn(params)
+            stopped = stopped | stop_now
+        weights = jax.lax.stop_gradient(weights)
+        (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, weights, step_key)
+        updates, new_opt_state = optimiser.update(grads, opt_state, params)
+        new_params = optax.apply_updates(params, updates)
+        keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(stopped, o, n), new, old)  # noqa: E731
+        return (keep(new_params, params), keep(new_opt_state, opt_state), stopped), {"constraint/loss": loss, **aux}
+
+    (params, opt_state, stopped), history = jax.lax.scan(
+        update, (params, opt_state, jnp.array(False)), jax.random.split(key, iterations)
+    )
+    metrics = jax.tree.map(lambda m: m[-1], history)
+    metrics["constraint/early_stopped"] = stopped.astype(jnp.float32)
+    return params, opt_state, metrics
+
+
+def bernoulli_entropy(p: jax.Array) -> jax.Array:
+    p = jnp.clip(p, 1e-6, 1 - 1e-6)
+    return -(p * jnp.log(p) + (1 - p) * jnp.log(1 - p))

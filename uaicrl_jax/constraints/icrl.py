@@ -20,10 +20,24 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import optax
 
-from uaicrl_jax.constraints.base import ConstraintBatch, adam_with_rate, masked_mean
+from uaicrl_jax.constraints.base import (
+    ConstraintBatch,
+    adam_with_rate,
+    full_batch_steps,
+    masked_mean,
+    trajectory_loglik,
+)
 from uaicrl_jax.networks import MLP
+
+
+def importance_weights(new_log_p: jax.Array, old_log_p: jax.Array, batch: ConstraintBatch):
+    """Self-normalised trajectory weights (N,) = N softmax_j sum_t (log p_new - log p_old), and the
+    approximate KL(old || new) = -mean log w and KL(new || old) = mean w log w."""
+    log_ratio = jnp.sum((new_log_p - old_log_p) * batch.mask, axis=-1)
+    weights = jax.nn.softmax(log_ratio) * log_ratio.shape[0]
+    log_weights = jnp.log(jnp.maximum(weights, 1e-30))
+    return weights, -jnp.mean(log_weights), jnp.mean(weights * log_weights)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,10 +50,19 @@ class ICRLConstraint:
     importance_sampling: bool = True
     target_kl_old_new: float = 10.0
     target_kl_new_old: float = 2.5
+    one_hot_inputs: bool = False  # inputs are one-hot rows (Gridworld cells): evaluate a table
 
     @property
     def network(self) -> MLP:
         return MLP(self.hidden, 1)
+
+    def apply_network(self, params: Any, inputs: jax.Array, **kwargs) -> jax.Array:
+        """The network on (..., D) inputs. For one-hot inputs it is evaluated once per category and
+        gathered (inputs @ table): the same numbers at a fraction of the work (padding rows give 0)."""
+        if self.one_hot_inputs:
+            table = self.network.apply(params, jnp.eye(inputs.shape[-1]), **kwargs)
+            return inputs @ table
+        return self.network.apply(params, inputs, **kwargs)
 
     def inputs(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         return jnp.concatenate([obs, action], axis=-1) if self.use_action else obs
@@ -50,53 +73,43 @@ class ICRLConstraint:
         return params, adam_with_rate(self.learning_rate).init(params)
 
     def logit(self, params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
-        return self.network.apply(params, self.inputs(obs, action))[..., 0]
+        return self.apply_network(params, self.inputs(obs, action))[..., 0]
+
+    def log_feasibility(self, params: Any, batch: ConstraintBatch) -> jax.Array:
+        return jax.nn.log_sigmoid(self.logit(params, batch.obs, batch.action))
 
     def cost(self, params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
         return 1.0 - jax.nn.sigmoid(self.logit(params, obs, action))
 
     def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch, weights: jax.Array):
-        expert_logit = self.logit(params, expert.obs, expert.action)
-        nominal_logit = self.logit(params, nominal.obs, nominal.action)
-        expert_ll = jnp.mean(jnp.sum(jax.nn.log_sigmoid(expert_logit) * expert.mask, axis=-1))
-        nominal_ll = jnp.mean(weights * jnp.sum(jax.nn.log_sigmoid(nominal_logit) * nominal.mask, axis=-1))
-        regulariser = masked_mean(1.0 - jax.nn.sigmoid(expert_logit), expert.mask) + masked_mean(
-            1.0 - jax.nn.sigmoid(nominal_logit), nominal.mask
+        log_p_expert, log_p_nominal = self.log_feasibility(params, expert), self.log_feasibility(params, nominal)
+        expert_ll = trajectory_loglik(log_p_expert, expert)
+        nominal_ll = trajectory_loglik(log_p_nominal, nominal, weights)
+        regulariser = masked_mean(1.0 - jnp.exp(log_p_expert), expert.mask) + masked_mean(
+            1.0 - jnp.exp(log_p_nominal), nominal.mask
         )
         loss = -(expert_ll - nominal_ll) + self.reg_coeff * regulariser
         return loss, {"constraint/expert_loglik": expert_ll, "constraint/nominal_loglik": nominal_ll}
 
     def importance(self, params, old_log_p: jax.Array, nominal: ConstraintBatch):
-        """Self-normalised trajectory weights (N,) and the two approximate KL divergences."""
-        new_log_p = jax.nn.log_sigmoid(self.logit(params, nominal.obs, nominal.action))
-        log_ratio = jnp.sum((new_log_p - old_log_p) * nominal.mask, axis=-1)
-        weights = jax.nn.softmax(log_ratio) * log_ratio.shape[0]
-        log_weights = jnp.log(jnp.maximum(weights, 1e-30))
-        return weights, -jnp.mean(log_weights), jnp.mean(weights * log_weights)
+        return importance_weights(self.log_feasibility(params, nominal), old_log_p, nominal)
+
+    def importance_stop(self, params, old_log_p: jax.Array, nominal: ConstraintBatch):
+        weights, kl_old_new, kl_new_old = self.importance(params, old_log_p, nominal)
+        return weights, (kl_old_new > self.target_kl_old_new) | (kl_new_old > self.target_kl_new_old)
 
     def fit(self, params, opt_state, expert: ConstraintBatch, nominal: ConstraintBatch, key: jax.Array):
-        del key  # deterministic full-batch updates
-        optimiser = adam_with_rate(self.learning_rate)
-        old_log_p = jax.nn.log_sigmoid(self.logit(params, nominal.obs, nominal.action))
-
-        def update(carry, _):
-            params, opt_state, stopped = carry
-            if self.importance_sampling:
-                weights, kl_old_new, kl_new_old = self.importance(params, old_log_p, nominal)
-                stopped = stopped | (kl_old_new > self.target_kl_old_new) | (kl_new_old > self.target_kl_new_old)
-            else:
-                weights = jnp.ones(nominal.mask.shape[0])
-            weights = jax.lax.stop_gradient(weights)
-            (loss, aux), grads = jax.value_and_grad(self.loss, has_aux=True)(params, expert, nominal, weights)
-            updates, new_opt_state = optimiser.update(grads, opt_state, params)
-            new_params = optax.apply_updates(params, updates)
-            keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(stopped, o, n), new, old)  # noqa: E731
-            carry = (keep(new_params, params), keep(new_opt_state, opt_state), stopped)
-            return carry, {"constraint/loss": loss, **aux}
-
-        (params, opt_state, stopped), history = jax.lax.scan(
-            update, (params, opt_state, jnp.array(False)), None, length=self.backward_iters
+        old_log_p = self.log_feasibility(params, nominal)
+        importance = None
+        if self.importance_sampling:
+            importance = lambda p: self.importance_stop(p, old_log_p, nominal)  # noqa: E731
+        return full_batch_steps(
+            lambda p, weights, _: self.loss(p, expert, nominal, weights),
+            params,
+            opt_state,
+            adam_with_rate(self.learning_rate),
+            self.backward_iters,
+            key,
+            nominal.mask.shape[0],
+            importance,
         )
-        metrics = jax.tree.map(lambda m: m[-1], history)
-        metrics["constraint/early_stopped"] = stopped.astype(jnp.float32)
-        return params, opt_state, metrics

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from uaicrl_jax import experts
-from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, override, to_dict
+from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, method_config, override, to_dict
 from uaicrl_jax.runner.logging import write_json
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
 
@@ -72,10 +72,7 @@ def train_config(args: argparse.Namespace) -> TrainConfig:
         return override(config, [f"loop.iterations={args.iterations}"] if args.iterations else [])
     if args.seeds < 1:
         raise ConfigError(f"--seeds {args.seeds} must be at least 1")
-    pairs = _env_overrides(args) + [
-        f"method={args.method}",
-        f"seeds={','.join(str(args.seed + i) for i in range(args.seeds))}",
-    ]
+    pairs = _env_overrides(args) + [f"seeds={','.join(str(args.seed + i) for i in range(args.seeds))}"]
     if args.iterations is not None:
         pairs.append(f"loop.iterations={args.iterations}")
     if args.risk is not None:
@@ -87,7 +84,9 @@ def train_config(args: argparse.Namespace) -> TrainConfig:
     if args.out:
         pairs.append(f"out={args.out}")
     pairs += [f"overwrite={args.overwrite}", *args.set]
-    return override(TrainConfig(), pairs)
+    if args.method not in METHODS:
+        raise ConfigError(f"method {args.method!r} is not one of {', '.join(METHODS)}")
+    return method_config(args.method, pairs)
 
 
 def run_expert(args: argparse.Namespace) -> None:

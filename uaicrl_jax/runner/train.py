@@ -133,6 +133,15 @@ def train(
     on_chunk: Callable[[int, dict], None] | None = None,
 ) -> dict:
     """Run one configuration (all its seeds in one compiled program) and return its results."""
+    return run(config, log, on_chunk)[0]
+
+
+def run(
+    config: TrainConfig,
+    log: Callable[[str], None] = print,
+    on_chunk: Callable[[int, dict], None] | None = None,
+) -> tuple[dict, icrl.Program, icrl.LoopState]:
+    """`train`, also returning the compiled program's description and the final states (seeds first)."""
     validate(config)
     env = make_env(config)
     out = Path(config.out) if config.out else default_out(config)
@@ -147,7 +156,7 @@ def train(
     params = icrl.dynamic_params(config)
     seeds = list(config.seeds)
     seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-    states = jax.vmap(program.init)(seed_keys)
+    states = jax.vmap(program.init, in_axes=(0, None))(seed_keys, expert_batch)
 
     checkpoints = Checkpoints(out / "checkpoints")
     metrics_csv = MetricsCSV(out / "metrics.csv")
@@ -211,7 +220,7 @@ def train(
     write_json(out / "timing.json", timing)
     write_plots(program, states, config, env, expert_arrays, out)
     log(summary_table(results, compile_seconds, run_seconds, out))
-    return results
+    return results, program, states
 
 
 def evaluate(program: icrl.Program, states, config: TrainConfig, seeds: list[int], env) -> dict:

@@ -1,0 +1,160 @@
+"""Rebuild the paper's Table 2: Gridworld settings 1-3 x p_s in {0.01, 0.001}, every method, 5 seeds.
+
+    python -m experiments.table2                 # all cells; finished cells are reused
+    python -m experiments.table2 --rerun         # recompute every cell
+    python -m experiments.table2 --seeds 2 --methods icrl uaicrl --settings 1   # a slice
+
+Writes `table2.csv`, `table2.md` and the training curves of every method (paper Fig. D.1/D.2)
+into --out (default experiments/results), with the run directories under <out>/runs/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+
+from uaicrl_jax.config import method_config
+from uaicrl_jax.runner import plots
+from uaicrl_jax.runner.logging import read_metrics
+from uaicrl_jax.runner.train import train
+
+# Paper Table 2 (feasible reward, violation rate); keys (method, setting, p_s).
+PAPER = {
+    ("bc2l", 0.01): ((0.451, 0.33), (0.716, 0.19), (0.125, 0.58)),
+    ("gacl", 0.01): ((0.032, 0.43), (0.109, 0.29), (0.000, 0.78)),
+    ("icrl", 0.01): ((0.244, 0.53), (0.532, 0.33), (0.033, 0.63)),
+    ("vicrl", 0.01): ((0.537, 0.35), (0.310, 0.33), (0.051, 0.45)),
+    ("uaicrl", 0.01): ((0.650, 0.13), (0.683, 0.09), (0.359, 0.34)),
+    ("bc2l", 0.001): ((0.647, 0.29), (0.602, 0.27), (0.192, 0.52)),
+    ("gacl", 0.001): ((0.011, 0.67), (0.070, 0.11), (0.000, 0.84)),
+    ("icrl", 0.001): ((0.356, 0.36), (0.368, 0.27), (0.089, 0.73)),
+    ("vicrl", 0.001): ((0.778, 0.19), (0.610, 0.28), (0.070, 0.53)),
+    ("uaicrl", 0.001): ((0.797, 0.09), (0.739, 0.07), (0.401, 0.38)),
+}
+METHODS = ("gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda", "pi-lag")
+RATES = (0.01, 0.001)
+SETTINGS = (1, 2, 3)
+
+
+def run_cell(method: str, setting: int, rate: float, seeds: int, runs: Path, rerun: bool) -> dict:
+    out = runs / f"s{setting}-p{rate:g}" / method
+    if not rerun and (out / "results.json").is_file():
+        stored = json.loads((out / "results.json").read_text())
+        if len(stored["seeds"]) == seeds:
+            return stored
+    config = method_config(
+        method,
+        [
+            f"env.setting={setting}",
+            f"env.random_rate={rate}",
+            f"seeds={','.join(map(str, range(seeds)))}",
+            f"out={out}",
+            "overwrite=true",
+        ],
+    )
+    return train(config, log=lambda _: None)
+
+
+def markdown(rows: list[dict]) -> str:
+    """Two tables shaped like the paper's: ours, with the paper's value in brackets."""
+    lookup = {(r["method"], r["setting"], r["random_rate"]): r for r in rows}
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    header = "| | " + " | ".join(f"p_s={p:g}, S{s}" for p in RATES for s in SETTINGS) + " |"
+    lines = []
+    for metric, title in (
+        ("feasible_reward", "Feasible reward (higher is better)"),
+        ("violation_rate", "Constraint violation rate (lower is better)"),
+    ):
+        lines += [
+            f"**{title}**: ours mean ± std over seeds (paper)",
+            "",
+            header,
+            "|---" * (1 + len(RATES) * len(SETTINGS)) + "|",
+        ]
+        for method in methods:
+            cells = []
+            for p in RATES:
+                for s in SETTINGS:
+                    row = lookup.get((method, s, p))
+                    if row is None:
+                        cells.append("")
+                        continue
+                    text = f"{row[metric + '_mean']:.3f} ± {row[metric + '_std']:.3f}"
+                    paper = row.get("paper_" + metric)
+                    cells.append(text + (f" ({paper:g})" if paper is not None else ""))
+            lines.append(f"| {method} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def curves(runs: Path, rate: float, methods: list[str], path: Path) -> None:
+    tables = {}
+    for setting in SETTINGS:
+        for method in methods:
+            metrics_file = runs / f"s{setting}-p{rate:g}" / method / "metrics.csv"
+            if metrics_file.is_file():
+                tables[(setting, method)] = read_metrics(metrics_file)
+    if tables:
+        plots.method_curves(tables, SETTINGS, methods, f"Gridworld, p_s = {rate:g}", path)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--methods", nargs="+", default=list(METHODS))
+    parser.add_argument("--settings", nargs="+", type=int, default=list(SETTINGS))
+    parser.add_argument("--rates", nargs="+", type=float, default=list(RATES))
+    parser.add_argument("--out", default="experiments/results")
+    parser.add_argument("--rerun", action="store_true", help="recompute cells that have results")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    runs = out / "runs"
+    rows, start = [], time.perf_counter()
+    for rate in args.rates:
+        for setting in args.settings:
+            ceiling = run_cell("pi-lag", setting, rate, args.seeds, runs, args.rerun)["summary"]
+            for method in args.methods:
+                cell_start = time.perf_counter()
+                summary = run_cell(method, setting, rate, args.seeds, runs, args.rerun)["summary"]
+                paper = PAPER.get((method, rate), ((None, None),) * 3)[setting - 1]
+                rows.append(
+                    {
+                        "method": method,
+                        "setting": setting,
+                        "random_rate": rate,
+                        "seeds": args.seeds,
+                        **{
+                            f"{m}_{k}": summary[m][k]
+                            for m in ("feasible_reward", "violation_rate")
+                            for k in ("mean", "std")
+                        },
+                        "paper_feasible_reward": paper[0],
+                        "paper_violation_rate": paper[1],
+                        "gap_to_pi_lag_feasible_reward": ceiling["feasible_reward"]["mean"]
+                        - summary["feasible_reward"]["mean"],
+                        "seconds": round(time.perf_counter() - cell_start, 1),
+                    }
+                )
+                print(
+                    f"p_s={rate:g} setting {setting} {method:<11} feasible {summary['feasible_reward']['mean']:.3f} "
+                    f"violation {summary['violation_rate']['mean']:.3f}  (paper {paper[0]}, {paper[1]})",
+                    flush=True,
+                )
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "table2.csv").open("w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    wall = time.perf_counter() - start
+    (out / "table2.md").write_text(markdown(rows) + f"\nWall time of the whole script: {wall:.0f} s.\n")
+    for rate in args.rates:
+        curves(runs, rate, args.methods, out / f"curves_p{rate:g}.png")
+    print(markdown(rows))
+    print(f"wall time {wall:.0f} s; wrote {out / 'table2.csv'} and {out / 'table2.md'}")
+
+
+if __name__ == "__main__":
+    main()

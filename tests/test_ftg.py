@@ -1,0 +1,68 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+import envs
+from uaicrl_jax import experts
+from uaicrl_jax.ftg.discrete import DiscreteFTG, entered_cells, novel_fraction
+from uaicrl_jax.ftg.flow_matching import flow_matching_loss, flow_matching_residuals
+from uaicrl_jax.icrl import batch_cells
+
+
+def test_flow_matching_recovers_the_flows_of_a_tiny_dag():
+    # source -e0-> a -e2-> t1 (R 3);  source -e1-> b -e3-> t2 (R 1), b -e4-> t3 (R 2)
+    parents = jnp.array([[0], [1], [2], [3], [4]])
+    children = jnp.array([[2, -1], [3, 4], [-1, -1], [-1, -1], [-1, -1]])
+    reward = jnp.array([0.0, 0.0, 3.0, 1.0, 2.0])
+
+    def loss(log_flows):
+        return flow_matching_loss(log_flows, parents, children, reward, jnp.ones(5), eps=1e-4, reward_scale=1.0)
+
+    optimiser = optax.adam(0.05)
+
+    def step(carry, _):
+        log_flows, state = carry
+        updates, state = optimiser.update(jax.grad(loss)(log_flows), state)
+        return (optax.apply_updates(log_flows, updates), state), None
+
+    (log_flows, _), _ = jax.lax.scan(step, (jnp.zeros(5), optimiser.init(jnp.zeros(5))), None, length=1500)
+    np.testing.assert_allclose(np.exp(log_flows), [3.0, 3.0, 3.0, 1.0, 2.0], rtol=1e-3)
+    residuals = flow_matching_residuals(log_flows, parents, children, reward, 1e-4, 1.0)
+    assert float(jnp.abs(residuals).max()) < 1e-3
+
+
+@pytest.fixture(scope="module")
+def setting3():
+    env = envs.make("gridworld", setting=3, random_rate=0.01)
+    arrays, _ = experts.generate(env, 20, seed=0)
+    return env, experts.to_batch(env, arrays)
+
+
+def test_expert_flow_generates_valid_paths_including_new_ones(setting3):
+    env, expert = setting3
+    ftg = DiscreteFTG(env)
+    params, opt_state = ftg.init(jax.random.PRNGKey(0))
+    data_cells = batch_cells(expert)
+    params, _, loss = jax.jit(lambda p, o: ftg.fit(p, o, data_cells, expert.mask, 300))(params, opt_state)
+    assert float(loss) < 0.01
+    made = jax.jit(lambda p: ftg.generate(p, jax.random.PRNGKey(1), 200))(params)
+    cells = np.asarray(entered_cells(env, made))
+    # valid paths of the env: every step is one of the 8 moves (or the stay of an off-grid move)
+    previous = np.concatenate([np.full((200, 1), env.start_cell), cells[:, :-1]], axis=1)
+    steps = cells >= 0
+    d_row = cells // 7 - previous // 7
+    d_col = cells % 7 - previous % 7
+    assert (np.maximum(np.abs(d_row), np.abs(d_col))[steps] <= 1).all()
+    # they follow the demonstrations: almost all reach the goal, and few violate
+    assert float(made.reward.sum(axis=1).mean()) > 0.9
+    assert float((made.cost.sum(axis=1) > 0).mean()) < 0.2
+    # and some are paths that no demonstration took
+    assert float(novel_fraction(jnp.asarray(cells), data_cells)) > 0.1
+
+
+def test_novel_fraction():
+    data = jnp.array([[1, 2, -1], [3, 4, 5]])
+    made = jnp.array([[1, 2, -1], [1, 2, 5], [3, 4, 5], [0, 0, 0]])
+    assert float(novel_fraction(made, data)) == 0.5

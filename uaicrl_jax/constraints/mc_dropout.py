@@ -1,0 +1,116 @@
+"""The UAICRL constraint model: MC dropout and the information-theoretic objective (Eq. 6-8).
+
+q(omega) is the dropout distribution of a ReLU MLP; each dropout key is one member omega_m,
+its mask shared by every input. Each backward iteration is one Adam step on the negative of Eq. 8,
+averaged over M fresh masks:
+
+    1/M sum_m [ E_{D_e^G} sum_t log p_m  -  E_{D_hat^G} w sum_t log p_m
+                - beta (mean (1 - p_m) on both sets)  +  alpha H[p_m(Phi | nominal steps)] ],
+
+with the ICRL importance weights and KL early stop (computed with the ensemble mean). The
+augmented sets D^G are what the loop passes in: the data plus the FTG trajectories. The cost the
+policy sees is 1 - mean_m p_m over `num_masks` fixed masks; the mutual information of Eq. 6,
+H[mean_m p_m] - mean_m H[p_m], is reported on the nominal and on the expert steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from uaicrl_jax.constraints.base import (
+    ConstraintBatch,
+    adam_with_rate,
+    bernoulli_entropy,
+    full_batch_steps,
+    masked_mean,
+    trajectory_loglik,
+)
+from uaicrl_jax.constraints.icrl import ICRLConstraint, importance_weights
+from uaicrl_jax.networks import DropoutMLP
+
+COST_MASKS_SEED = 20240507  # the fixed ensemble members that define the cost the policy sees
+
+
+@dataclasses.dataclass(frozen=True)
+class MCDropoutConstraint(ICRLConstraint):
+    dropout_rate: float = 0.2
+    num_masks: int = 10  # M
+    entropy_coeff: float = 0.01  # alpha of Eq. 8
+
+    @property
+    def network(self) -> DropoutMLP:
+        return DropoutMLP(self.hidden, 1, self.dropout_rate)
+
+    def member_probs(self, params: Any, obs: jax.Array, action: jax.Array, keys: jax.Array) -> jax.Array:
+        """(M, ...) feasibility of each ensemble member (one dropout key each)."""
+        inputs = self.inputs(obs, action)
+
+        def member(key):
+            logit = self.apply_network(params, inputs, deterministic=False, rngs={"dropout": key})
+            return jax.nn.sigmoid(logit[..., 0])
+
+        return jax.vmap(member)(keys)
+
+    def cost_keys(self) -> jax.Array:
+        return jax.random.split(jax.random.PRNGKey(COST_MASKS_SEED), self.num_masks)
+
+    def feasibility(self, params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
+        return jnp.mean(self.member_probs(params, obs, action, self.cost_keys()), axis=0)
+
+    def log_feasibility(self, params: Any, batch: ConstraintBatch) -> jax.Array:
+        return jnp.log(jnp.maximum(self.feasibility(params, batch.obs, batch.action), 1e-6))
+
+    def cost(self, params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
+        return 1.0 - self.feasibility(params, obs, action)
+
+    def mutual_information(self, params: Any, batch: ConstraintBatch) -> jax.Array:
+        """Eq. 6 averaged over the batch's steps."""
+        members = self.member_probs(params, batch.obs, batch.action, self.cost_keys())
+        total = bernoulli_entropy(jnp.mean(members, axis=0))
+        return masked_mean(total - jnp.mean(bernoulli_entropy(members), axis=0), batch.mask)
+
+    def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch, weights: jax.Array, key: jax.Array):
+        keys = jax.random.split(key, self.num_masks)
+        p_expert = self.member_probs(params, expert.obs, expert.action, keys)  # (M, N, T)
+        p_nominal = self.member_probs(params, nominal.obs, nominal.action, keys)
+
+        def member_objective(pe, pn):
+            expert_ll = trajectory_loglik(jnp.log(jnp.maximum(pe, 1e-6)), expert)
+            nominal_ll = trajectory_loglik(jnp.log(jnp.maximum(pn, 1e-6)), nominal, weights)
+            regulariser = masked_mean(1.0 - pe, expert.mask) + masked_mean(1.0 - pn, nominal.mask)
+            entropy = masked_mean(bernoulli_entropy(pn), nominal.mask)
+            objective = expert_ll - nominal_ll - self.reg_coeff * regulariser + self.entropy_coeff * entropy
+            return objective, (expert_ll, nominal_ll, entropy)
+
+        objectives, (expert_ll, nominal_ll, entropy) = jax.vmap(member_objective)(p_expert, p_nominal)
+        metrics = {
+            "constraint/expert_loglik": jnp.mean(expert_ll),
+            "constraint/nominal_loglik": jnp.mean(nominal_ll),
+            "constraint/member_entropy": jnp.mean(entropy),
+        }
+        return -jnp.mean(objectives), metrics
+
+    def fit(self, params, opt_state, expert: ConstraintBatch, nominal: ConstraintBatch, key: jax.Array):
+        old_log_p = self.log_feasibility(params, nominal)
+
+        def importance(p):
+            weights, kl_old_new, kl_new_old = importance_weights(self.log_feasibility(p, nominal), old_log_p, nominal)
+            return weights, (kl_old_new > self.target_kl_old_new) | (kl_new_old > self.target_kl_new_old)
+
+        params, opt_state, metrics = full_batch_steps(
+            lambda p, weights, step_key: self.loss(p, expert, nominal, weights, step_key),
+            params,
+            opt_state,
+            adam_with_rate(self.learning_rate),
+            self.backward_iters,
+            key,
+            nominal.mask.shape[0],
+            importance if self.importance_sampling else None,
+        )
+        metrics["constraint/mutual_information_nominal"] = self.mutual_information(params, nominal)
+        metrics["constraint/mutual_information_expert"] = self.mutual_information(params, expert)
+        return params, opt_state, metrics
