@@ -53,10 +53,17 @@ def masked_mean(values: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.sum(values * mask) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
+def present(batch: ConstraintBatch) -> jax.Array:
+    """(N,) 1 for trajectories with at least one step (a replay buffer holds empty slots)."""
+    return (jnp.sum(batch.mask, axis=-1) > 0).astype(jnp.float32)
+
+
 def trajectory_loglik(log_p: jax.Array, batch: ConstraintBatch, weights: jax.Array | None = None) -> jax.Array:
-    """mean_j w_j sum_t mask log p: the trajectory log-likelihood term of Eq. 2-3 and 8."""
+    """mean_j w_j sum_t mask log p over the present trajectories: the log-likelihood term of Eq. 2-3, 8."""
     per_trajectory = jnp.sum(log_p * batch.mask, axis=-1)
-    return jnp.mean(per_trajectory if weights is None else weights * per_trajectory)
+    if weights is not None:
+        per_trajectory = weights * per_trajectory
+    return jnp.sum(per_trajectory) / jnp.maximum(jnp.sum(present(batch)), 1.0)
 
 
 def full_batch_steps(

@@ -26,18 +26,22 @@ from uaicrl_jax.constraints.base import (
     adam_with_rate,
     full_batch_steps,
     masked_mean,
+    present,
     trajectory_loglik,
 )
 from uaicrl_jax.networks import MLP
 
 
 def importance_weights(new_log_p: jax.Array, old_log_p: jax.Array, batch: ConstraintBatch):
-    """Self-normalised trajectory weights (N,) = N softmax_j sum_t (log p_new - log p_old), and the
-    approximate KL(old || new) = -mean log w and KL(new || old) = mean w log w."""
+    """Self-normalised trajectory weights w_j = n softmax_j sum_t (log p_new - log p_old) over the n
+    present trajectories (mean 1), and the approximate KL(old || new) = -mean log w and
+    KL(new || old) = mean w log w."""
+    alive = present(batch)
+    count = jnp.maximum(jnp.sum(alive), 1.0)
     log_ratio = jnp.sum((new_log_p - old_log_p) * batch.mask, axis=-1)
-    weights = jax.nn.softmax(log_ratio) * log_ratio.shape[0]
-    log_weights = jnp.log(jnp.maximum(weights, 1e-30))
-    return weights, -jnp.mean(log_weights), jnp.mean(weights * log_weights)
+    weights = jax.nn.softmax(jnp.where(alive > 0, log_ratio, -jnp.inf)) * count
+    log_weights = jnp.log(jnp.maximum(weights, 1e-30)) * alive
+    return weights, -jnp.sum(log_weights) / count, jnp.sum(weights * log_weights) / count
 
 
 @dataclasses.dataclass(frozen=True)

@@ -17,9 +17,11 @@ flow on edges that leave the data unconstrained; the fringe pushes it towards ze
 smoothing constant eps, so eps sets how often a generated trajectory strays from the data's graph.
 Only edges out of data states count as parents (flow from elsewhere would be unconstrained).
 
-Generation rolls the flow policy in the environment from s_0: at (cell, t) pick move k with
-probability proportional to F(x, k) and execute it as the action (the environment's random rate
-still applies); trajectories are labelled by the flow that made them (expert or nominal).
+Generation samples trajectories from s_0 with the flow's transition probabilities
+p_F(s' | s) = F(s -> s') / F(s) (Section 4.2): at (cell, t) pick move k with probability
+proportional to F(x, k) and apply it. The environment's random rate does not apply: a slip would
+put a move the flow never chose into a trajectory that is then labelled by the flow (expert or
+nominal), and a slip into a constrained cell labelled feasible undoes what the model learned there.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ class DiscreteFTG:
     hidden: tuple[int, ...] = (64, 64)
     learning_rate: float = 3e-3
     eps: float = 1.0  # paper Eq. 10; the authors use 1
-    reward_scale: float = 100.0  # lambda of Eq. 10: the total flow, large against eps
+    reward_scale: float = 1000.0  # lambda of Eq. 10: the total flow, large against eps
     expert_steps: int = 300  # flow-matching steps for F_e, once before the loop
     nominal_steps: int = 50  # steps for F_hat per ICRL iteration (warm-started)
 
@@ -200,8 +202,10 @@ class DiscreteFTG:
         return act
 
     def generate(self, params: Any, key: jax.Array, num: int) -> rollout.Transition:
-        """`num` trajectories of the flow policy in the environment, (num, H, ...)."""
-        return rollout.rollout_episodes(self.env, self.action_fn(params), key, num, self.env.horizon)
+        """`num` trajectories sampled from p_F(s' | s) = F(s -> s') / F(s), (num, H, ...): the chosen
+        move is applied exactly (the environment with random rate 0 serves as the state graph)."""
+        exact_moves = dataclasses.replace(self.env, random_rate=0.0)
+        return rollout.rollout_episodes(exact_moves, self.action_fn(params), key, num, self.env.horizon)
 
 
 def entered_cells(env, traj: rollout.Transition) -> jax.Array:

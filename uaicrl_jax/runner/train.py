@@ -207,6 +207,7 @@ def run(
     finally:
         checkpoints.close()
 
+    states = jax.jit(jax.vmap(program.final_solve, in_axes=(0, None)))(states, params)
     results = evaluate(program, states, config, seeds, env)
     write_json(out / "results.json", results)
     timing = {
