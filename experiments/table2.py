@@ -87,6 +87,20 @@ def markdown(rows: list[dict]) -> str:
                     cells.append(text + (f" ({paper:g})" if paper is not None else ""))
             lines.append(f"| {method} | " + " | ".join(cells) + " |")
         lines.append("")
+    lines += [
+        "**Distance from the ceiling**: pi-lag's feasible reward minus the method's",
+        "",
+        header,
+        "|---" * (1 + len(RATES) * len(SETTINGS)) + "|",
+    ]
+    for method in (m for m in methods if m != "pi-lag"):
+        cells = [
+            f"{lookup[(method, s, p)]['gap_to_pi_lag_feasible_reward']:+.3f}" if (method, s, p) in lookup else ""
+            for p in RATES
+            for s in SETTINGS
+        ]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    lines.append("")
     return "\n".join(lines)
 
 

@@ -42,7 +42,7 @@ class SolverConfig:
     iterations: int = 10  # policy-iteration steps per ICRL iteration (authors: 10)
     risk_measure: str = "expectation"  # expectation | cvar | var (distributional solver only)
     risk_level: float = 1.0  # alpha of CVaR/VaR; the worst alpha-tail of the cost return
-    num_quantiles: int = 32
+    num_quantiles: int = 16  # with the mean projection, CVaR at levels k/16 is exact; 32 doubles the run time
     dp_sweeps: int = 5  # distributional backups per policy-iteration step (warm-started)
     projection: str = "mean"  # quantile projection: "mean" (W2) or "midpoint" (W1)
 

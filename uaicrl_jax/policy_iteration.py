@@ -40,7 +40,7 @@ class SolverSpec:
 
     distributional: bool = False
     risk_measure: str = "expectation"
-    num_quantiles: int = 32
+    num_quantiles: int = 16
     iterations: int = 10  # policy-iteration steps per call
     dp_sweeps: int = 5  # distributional backups per policy-iteration step
     projection: str = "mean"  # quantile projection of the backups (distributional_dp.project)

@@ -1,9 +1,12 @@
 """VICRL (Liu et al., 2023): a Beta posterior over the feasibility, with a KL to a Beta prior.
 
-The network outputs (a, b) = softplus(MLP(s, a)) + 1e-3; p ~ Beta(a, b) is sampled with
-reparameterised gradients (jax.random.beta); the max-ent ICRL likelihood is taken on the samples,
-plus beta_reg [KL(Beta(a,b) || prior) averaged over expert and over nominal steps]. The cost is
-1 - E[p] = 1 - a / (a + b) (the authors' Gridworld "mean" mode).
+The network outputs (a, b) = softplus(MLP(s, a)) + 1e-3 of q(p) = Beta(a, b). The objective is the
+evidence lower bound: the max-ent ICRL likelihood in expectation under q, with
+E_q[log p] = digamma(a) - digamma(a + b) in closed form (the authors estimate it with one
+reparameterised sample per step; the closed form has the same expectation, no variance, and
+avoids Beta sampling, the slowest operation of a run on the CPU), minus
+beta_reg [KL(Beta(a, b) || prior) averaged over expert and over nominal steps].
+The cost is 1 - E[p] = b / (a + b) (the authors' Gridworld "mean" mode).
 """
 
 from __future__ import annotations
@@ -12,7 +15,6 @@ import dataclasses
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 from jax.scipy.special import digamma, gammaln
 
 from uaicrl_jax.constraints.base import (
@@ -55,12 +57,11 @@ class VICRLConstraint(ICRLConstraint):
         a, b = self.concentrations(params, obs, action)
         return b / (a + b)
 
-    def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch, key: jax.Array):
+    def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch):
         terms, kls = [], []
-        for batch, batch_key in zip((expert, nominal), jax.random.split(key)):
+        for batch in (expert, nominal):
             a, b = self.concentrations(params, batch.obs, batch.action)
-            sample = jnp.clip(jax.random.beta(batch_key, a, b), 1e-5, 1.0)
-            terms.append(trajectory_loglik(jnp.log(sample), batch))
+            terms.append(trajectory_loglik(digamma(a) - digamma(a + b), batch))
             kls.append(masked_mean(beta_kl(a, b, *self.prior), batch.mask))
         expert_ll, nominal_ll = terms
         loss = -(expert_ll - nominal_ll) + self.kl_coeff * (kls[0] + kls[1])
@@ -68,7 +69,7 @@ class VICRLConstraint(ICRLConstraint):
 
     def fit(self, params, opt_state, expert: ConstraintBatch, nominal: ConstraintBatch, key: jax.Array):
         return full_batch_steps(
-            lambda p, _, step_key: self.loss(p, expert, nominal, step_key),
+            lambda p, _, __: self.loss(p, expert, nominal),
             params,
             opt_state,
             adam_with_rate(self.learning_rate),
