@@ -98,7 +98,7 @@ def fig6(setting: int, rate: float, runs: Path, out: Path) -> Path:
             per_action[action],
             levels,
             where="post",
-            label=f"{ARROWS[action]} {tuple(MOVES[action])}: mean {per_action[action].mean():.3f}",
+            label=f"{ARROWS[action]} {tuple(int(x) for x in MOVES[action])}: mean {per_action[action].mean():.3f}",
         )
     axes[2].set_xlabel("discounted cost return")
     axes[2].set_ylabel("cumulative probability")
