@@ -8,28 +8,20 @@ classifier of their MuJoCo code, reference_algorithms.md §4.3.)
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import jax
 
-from uaicrl_jax.constraints.base import ConstraintBatch, adam_with_rate, full_batch_steps, masked_mean
+from uaicrl_jax.constraints.base import ConstraintBatch, masked_mean
 from uaicrl_jax.constraints.icrl import ICRLConstraint
 
 
 @dataclasses.dataclass(frozen=True)
 class BC2LConstraint(ICRLConstraint):
-    def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch, weights: jax.Array):
-        del weights
+    uses_importance_weights: ClassVar[bool] = False
+
+    def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch, weights: jax.Array, key: jax.Array):
+        del weights, key
         expert_term = masked_mean(self.log_feasibility(params, expert), expert.mask)
         nominal_term = masked_mean(jax.nn.log_sigmoid(-self.logit(params, nominal.obs, nominal.action)), nominal.mask)
         return -(expert_term + nominal_term), {"constraint/expert_loglik": expert_term}
-
-    def fit(self, params, opt_state, expert: ConstraintBatch, nominal: ConstraintBatch, key: jax.Array):
-        return full_batch_steps(
-            lambda p, weights, _: self.loss(p, expert, nominal, weights),
-            params,
-            opt_state,
-            adam_with_rate(self.learning_rate),
-            self.backward_iters,
-            key,
-            nominal.mask.shape[0],
-        )

@@ -16,7 +16,7 @@ The authors' code broadcasts these weights so that they have no effect (referenc
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -46,6 +46,8 @@ def importance_weights(new_log_p: jax.Array, old_log_p: jax.Array, batch: Constr
 
 @dataclasses.dataclass(frozen=True)
 class ICRLConstraint:
+    uses_importance_weights: ClassVar[bool] = True  # the max-ent models reweight nominal trajectories
+
     hidden: tuple[int, ...] = (64, 64)
     learning_rate: float = 3e-3
     backward_iters: int = 20
@@ -85,7 +87,8 @@ class ICRLConstraint:
     def cost(self, params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
         return 1.0 - jax.nn.sigmoid(self.logit(params, obs, action))
 
-    def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch, weights: jax.Array):
+    def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch, weights: jax.Array, key: jax.Array):
+        del key  # deterministic
         log_p_expert, log_p_nominal = self.log_feasibility(params, expert), self.log_feasibility(params, nominal)
         expert_ll = trajectory_loglik(log_p_expert, expert)
         nominal_ll = trajectory_loglik(log_p_nominal, nominal, weights)
@@ -102,13 +105,19 @@ class ICRLConstraint:
         weights, kl_old_new, kl_new_old = self.importance(params, old_log_p, nominal)
         return weights, (kl_old_new > self.target_kl_old_new) | (kl_new_old > self.target_kl_new_old)
 
+    def diagnostics(self, params, expert: ConstraintBatch, nominal: ConstraintBatch) -> dict[str, jax.Array]:
+        """Extra metrics after an update (none here)."""
+        return {}
+
     def fit(self, params, opt_state, expert: ConstraintBatch, nominal: ConstraintBatch, key: jax.Array):
-        old_log_p = self.log_feasibility(params, nominal)
+        """`backward_iters` full-batch steps on `loss`, with importance weights and the KL stop when
+        `importance_sampling` is on and the model uses them."""
         importance = None
-        if self.importance_sampling:
+        if self.importance_sampling and self.uses_importance_weights:
+            old_log_p = self.log_feasibility(params, nominal)
             importance = lambda p: self.importance_stop(p, old_log_p, nominal)  # noqa: E731
-        return full_batch_steps(
-            lambda p, weights, _: self.loss(p, expert, nominal, weights),
+        params, opt_state, metrics = full_batch_steps(
+            lambda p, weights, step_key: self.loss(p, expert, nominal, weights, step_key),
             params,
             opt_state,
             adam_with_rate(self.learning_rate),
@@ -117,3 +126,4 @@ class ICRLConstraint:
             nominal.mask.shape[0],
             importance,
         )
+        return params, opt_state, {**metrics, **self.diagnostics(params, expert, nominal)}

@@ -21,15 +21,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from uaicrl_jax.constraints.base import (
-    ConstraintBatch,
-    adam_with_rate,
-    bernoulli_entropy,
-    full_batch_steps,
-    masked_mean,
-    trajectory_loglik,
-)
-from uaicrl_jax.constraints.icrl import ICRLConstraint, importance_weights
+from uaicrl_jax.constraints.base import ConstraintBatch, bernoulli_entropy, masked_mean, trajectory_loglik
+from uaicrl_jax.constraints.icrl import ICRLConstraint
 from uaicrl_jax.networks import DropoutMLP
 
 COST_MASKS_SEED = 20240507  # the fixed ensemble members that define the cost the policy sees
@@ -94,23 +87,8 @@ class MCDropoutConstraint(ICRLConstraint):
         }
         return -jnp.mean(objectives), metrics
 
-    def fit(self, params, opt_state, expert: ConstraintBatch, nominal: ConstraintBatch, key: jax.Array):
-        old_log_p = self.log_feasibility(params, nominal)
-
-        def importance(p):
-            weights, kl_old_new, kl_new_old = importance_weights(self.log_feasibility(p, nominal), old_log_p, nominal)
-            return weights, (kl_old_new > self.target_kl_old_new) | (kl_new_old > self.target_kl_new_old)
-
-        params, opt_state, metrics = full_batch_steps(
-            lambda p, weights, step_key: self.loss(p, expert, nominal, weights, step_key),
-            params,
-            opt_state,
-            adam_with_rate(self.learning_rate),
-            self.backward_iters,
-            key,
-            nominal.mask.shape[0],
-            importance if self.importance_sampling else None,
-        )
-        metrics["constraint/mutual_information_nominal"] = self.mutual_information(params, nominal)
-        metrics["constraint/mutual_information_expert"] = self.mutual_information(params, expert)
-        return params, opt_state, metrics
+    def diagnostics(self, params, expert: ConstraintBatch, nominal: ConstraintBatch) -> dict[str, jax.Array]:
+        return {
+            "constraint/mutual_information_nominal": self.mutual_information(params, nominal),
+            "constraint/mutual_information_expert": self.mutual_information(params, expert),
+        }

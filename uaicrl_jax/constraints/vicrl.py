@@ -12,18 +12,12 @@ The cost is 1 - E[p] = b / (a + b) (the authors' Gridworld "mean" mode).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 from jax.scipy.special import digamma, gammaln
 
-from uaicrl_jax.constraints.base import (
-    ConstraintBatch,
-    adam_with_rate,
-    full_batch_steps,
-    masked_mean,
-    trajectory_loglik,
-)
+from uaicrl_jax.constraints.base import ConstraintBatch, masked_mean, trajectory_loglik
 from uaicrl_jax.constraints.icrl import ICRLConstraint
 from uaicrl_jax.networks import MLP
 
@@ -42,6 +36,8 @@ def beta_kl(a: jax.Array, b: jax.Array, prior_a: float, prior_b: float) -> jax.A
 
 @dataclasses.dataclass(frozen=True)
 class VICRLConstraint(ICRLConstraint):
+    uses_importance_weights: ClassVar[bool] = False  # the authors' VICRL has none (RA §4.5)
+
     prior: tuple[float, float] = (0.09, 0.01)  # authors' Gridworld prior (mean 0.9)
     kl_coeff: float = 0.1
 
@@ -57,7 +53,8 @@ class VICRLConstraint(ICRLConstraint):
         a, b = self.concentrations(params, obs, action)
         return b / (a + b)
 
-    def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch):
+    def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch, weights: jax.Array, key: jax.Array):
+        del weights, key
         terms, kls = [], []
         for batch in (expert, nominal):
             a, b = self.concentrations(params, batch.obs, batch.action)
@@ -66,14 +63,3 @@ class VICRLConstraint(ICRLConstraint):
         expert_ll, nominal_ll = terms
         loss = -(expert_ll - nominal_ll) + self.kl_coeff * (kls[0] + kls[1])
         return loss, {"constraint/expert_loglik": expert_ll, "constraint/nominal_loglik": nominal_ll}
-
-    def fit(self, params, opt_state, expert: ConstraintBatch, nominal: ConstraintBatch, key: jax.Array):
-        return full_batch_steps(
-            lambda p, _, __: self.loss(p, expert, nominal),
-            params,
-            opt_state,
-            adam_with_rate(self.learning_rate),
-            self.backward_iters,
-            key,
-            nominal.mask.shape[0],
-        )
