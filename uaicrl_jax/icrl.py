@@ -174,8 +174,10 @@ class Program:
         )
 
     def augment(self, flows: FlowState, traj: rollout.Transition, expert: ConstraintBatch, key: jax.Array):
-        """FTG: refit F_hat on the new nominal trajectories, generate I trajectories with each flow,
-        and return the augmented expert and nominal sets D_e^G, D_hat^G with the new flow state."""
+        """FTG: refit F_hat on the new nominal trajectories and generate I trajectories with each flow.
+
+        Returns the new flow state, the generated expert-labelled and nominal-labelled batches (their
+        steps weighted by `generated_weight`) and the FTG metrics."""
         nominal_cells = entered_cells(self.env, traj)
         nominal_params, nominal_opt, flow_loss = self.ftg.fit(
             flows.nominal_params, flows.nominal_opt_state, nominal_cells, traj.valid, self.ftg.nominal_steps
@@ -183,18 +185,15 @@ class Program:
         expert_key, nominal_key = jax.random.split(key)
         made_expert = self.ftg.generate(flows.expert_params, expert_key, self.generated)
         made_nominal = self.ftg.generate(nominal_params, nominal_key, self.generated)
-        augmented = []
-        for data, made in ((expert, made_expert), (self.to_batch(traj), made_nominal)):
-            extra = self.to_batch(made)
-            extra = extra._replace(mask=extra.mask * self.generated_weight)
-            augmented.append(jax.tree.map(lambda a, b: jnp.concatenate([a, b]), data, extra))
+        generated = [self.to_batch(made) for made in (made_expert, made_nominal)]
+        generated = [batch._replace(mask=batch.mask * self.generated_weight) for batch in generated]
         ftg_metrics = {
             "ftg/nominal_flow_loss": flow_loss,
             "ftg/novel_expert": novel_fraction(entered_cells(self.env, made_expert), batch_cells(expert)),
             "ftg/novel_nominal": novel_fraction(entered_cells(self.env, made_nominal), nominal_cells),
             "ftg/generated_expert_violation": jnp.mean(jnp.sum(made_expert.cost, axis=-1) > 0),
         }
-        return FlowState(flows.expert_params, nominal_params, nominal_opt), *augmented, ftg_metrics
+        return FlowState(flows.expert_params, nominal_params, nominal_opt), *generated, ftg_metrics
 
     def to_batch(self, traj: rollout.Transition) -> ConstraintBatch:
         return ConstraintBatch(*self.env.constraint_inputs(traj.obs, traj.action, traj.next_obs), traj.valid)
@@ -223,10 +222,10 @@ class Program:
                 slots = (state.iteration * self.nominal_episodes + jnp.arange(self.nominal_episodes)) % self.buffer_size
                 buffer = jax.tree.map(lambda kept, new: kept.at[slots].set(new), buffer, nominal_set)
                 nominal_set = buffer
-            if self.ftg is not None:
-                flows, expert_set, generated_nominal, ftg_metrics = self.augment(flows, traj, expert, flow_key)
-                generated_nominal = jax.tree.map(lambda x: x[self.nominal_episodes :], generated_nominal)
-                nominal_set = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), nominal_set, generated_nominal)
+            if self.ftg is not None:  # D_e^G = D_e + generated expert, D_hat^G = D_hat + generated nominal
+                flows, made_expert, made_nominal, ftg_metrics = self.augment(flows, traj, expert, flow_key)
+                join = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
+                expert_set, nominal_set = join(expert_set, made_expert), join(nominal_set, made_nominal)
                 step_metrics.update(ftg_metrics)
             constraint_params, opt_state, fit_metrics = self.constraint.fit(
                 constraint_params, opt_state, expert_set, nominal_set, fit_key
