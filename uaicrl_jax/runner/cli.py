@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 
 from uaicrl_jax import experts
-from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, method_config, override, to_dict
-from uaicrl_jax.runner.logging import write_json
+from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, method_config, override
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
 
 USER_ERRORS = (ConfigError, TrainingError, experts.ExpertDataError, ValueError)
@@ -117,10 +116,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"uaicrl: error: {error}", file=sys.stderr)
         return 2
     return 0
-
-
-def write_config(path: Path, config: TrainConfig) -> None:  # used by experiments scripts
-    write_json(path, to_dict(config))
 
 
 if __name__ == "__main__":
