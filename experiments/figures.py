@@ -23,7 +23,7 @@ from envs.gridworld import MOVES  # noqa: E402
 from uaicrl_jax import distributional_dp, rollout  # noqa: E402
 from uaicrl_jax.config import method_config  # noqa: E402
 from uaicrl_jax.ftg.discrete import entered_cells  # noqa: E402
-from uaicrl_jax.runner.plots import _draw_grid  # noqa: E402
+from uaicrl_jax.runner.plots import draw_grid, save  # noqa: E402
 from uaicrl_jax.runner.train import run  # noqa: E402
 
 ARROWS = ["→", "←", "↓", "↑", "↘", "↗", "↙", "↖"]
@@ -74,7 +74,7 @@ def fig6(setting: int, rate: float, runs: Path, out: Path) -> Path:
     for ax, (method, color) in zip(axes[:2], (("pi-lag", "C0"), ("dlpo", "C3"))):
         act = rollout.tabular_action_fn(env, jnp.asarray(policies[method]))
         traj = rollout.rollout_episodes(env, act, jax.random.PRNGKey(7), 30, env.horizon)
-        _draw_grid(
+        draw_grid(
             ax,
             np.asarray(cost).reshape(env.grid.height, env.grid.width),
             env.grid,
@@ -105,11 +105,7 @@ def fig6(setting: int, rate: float, runs: Path, out: Path) -> Path:
     axes[2].set_title(f"Z(s, a) at cell {divmod(critical, env.grid.width)} (red circle)", fontsize=9)
     axes[2].legend(fontsize=7)
     fig.suptitle(f"Gridworld setting {setting}: PI-Lag (expectation) vs distributional solver (CVaR 0.25)")
-    fig.tight_layout()
-    path = out / f"fig6_setting{setting}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, out / f"fig6_setting{setting}.png")
 
 
 def fig7(setting: int, rate: float, runs: Path, out: Path) -> Path:
@@ -120,7 +116,7 @@ def fig7(setting: int, rate: float, runs: Path, out: Path) -> Path:
         _, program, states = run(config, log=lambda _: None)
         env = program.env
         learned = np.asarray(jax.vmap(program.learned_cost)(states.constraint_params)).mean(axis=0)
-        _draw_grid(
+        draw_grid(
             ax, learned.reshape(env.grid.height, env.grid.width), env.grid, f"{method}: learned cost (mean of 5 seeds)"
         )
         if program.ftg is not None:
@@ -129,11 +125,7 @@ def fig7(setting: int, rate: float, runs: Path, out: Path) -> Path:
             draw_paths(ax, env, np.asarray(entered_cells(env, made)), "C2", limit=20)
             ax.set_title(ax.get_title() + "\n+ 20 trajectories of the expert flow", fontsize=9)
     fig.suptitle(f"Gridworld setting {setting}, p_s = {rate:g}")
-    fig.tight_layout()
-    path = out / f"fig7_setting{setting}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, out / f"fig7_setting{setting}.png")
 
 
 def main(argv: list[str] | None = None) -> None:

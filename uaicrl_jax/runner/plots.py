@@ -10,6 +10,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+
+def save(fig, path: Path) -> Path:
+    """Lay out, write as PNG and close a figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 CURVES = (
     ("train/violation_rate", "constraint violation rate"),
     ("train/feasible_reward", "feasible reward"),
@@ -36,13 +45,10 @@ def training_curves(table: dict[str, np.ndarray], title: str, path: Path) -> Pat
         ax.set_xlabel("ICRL iteration")
         ax.set_title(label, fontsize=9)
     fig.suptitle(f"{title} (mean, min-max over {table['seed'].shape[1]} seeds)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 
 
-def _draw_grid(ax, values: np.ndarray, grid, title: str, vmax: float = 1.0) -> None:
+def draw_grid(ax, values: np.ndarray, grid, title: str, vmax: float = 1.0) -> None:
     image = ax.imshow(values, cmap="Reds", vmin=0.0, vmax=vmax)
     for r, c in grid.constrained:
         ax.text(c, r, "X", ha="center", va="center", fontsize=8, color="black")
@@ -59,12 +65,9 @@ def cost_map(env, cost_per_cell: np.ndarray, visits: np.ndarray, title: str, pat
     grid = env.grid
     shape = (grid.height, grid.width)
     fig, axes = plt.subplots(1, 2, figsize=(7.5, 3.4))
-    _draw_grid(axes[0], visits.reshape(shape), grid, "true constraint (X), expert visits", max(visits.max(), 1e-9))
-    _draw_grid(axes[1], cost_per_cell.reshape(shape), grid, title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    draw_grid(axes[0], visits.reshape(shape), grid, "true constraint (X), expert visits", max(visits.max(), 1e-9))
+    draw_grid(axes[1], cost_per_cell.reshape(shape), grid, title)
+    return save(fig, path)
 
 
 def method_curves(tables: dict, settings, methods, title: str, path: Path) -> Path:
@@ -91,7 +94,4 @@ def method_curves(tables: dict, settings, methods, title: str, path: Path) -> Pa
     axes[1, 0].set_ylabel("feasible reward")
     axes[0, -1].legend(fontsize=7, loc="upper right")
     fig.suptitle(f"{title} (training episodes; mean, min-max over seeds)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path)
