@@ -13,6 +13,8 @@ import json
 import typing
 from typing import Any
 
+from uaicrl_jax.risk import check_risk
+
 METHODS = ("pi", "pi-lag", "dlpo", "gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda")
 
 
@@ -131,11 +133,6 @@ def validate(config: TrainConfig) -> TrainConfig:
         (config.solver.temperature >= 0, f"temperature {config.solver.temperature} is negative"),
         (config.solver.eval_temperature >= 0, f"eval_temperature {config.solver.eval_temperature} is negative"),
         (
-            config.solver.risk_measure in ("expectation", "cvar", "var"),
-            f"risk measure {config.solver.risk_measure!r} is not one of expectation, cvar, var",
-        ),
-        (0.0 < config.solver.risk_level <= 1.0, f"risk level {config.solver.risk_level} is outside (0, 1]"),
-        (
             config.solver.projection in ("mean", "midpoint"),
             f"projection {config.solver.projection!r} is not one of mean, midpoint",
         ),
@@ -156,6 +153,10 @@ def validate(config: TrainConfig) -> TrainConfig:
     for ok, message in checks:
         if not ok:
             raise ConfigError(message)
+    try:
+        check_risk(config.solver.risk_measure, config.solver.risk_level)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
     return config
 
 

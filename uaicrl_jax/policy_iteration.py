@@ -125,9 +125,3 @@ def solve(
 
     state, metrics = jax.lax.scan(step, state, None, length=spec.iterations)
     return state, jax.tree.map(lambda m: m[-1], metrics)
-
-
-def evaluate_policy(model: tabular.TabularModel, cost_next: jax.Array, policy: jax.Array, gamma) -> jax.Array:
-    """(2,) exact discounted reward and cost values of `policy` from the start cell."""
-    per_step = jnp.stack([tabular.expected_next(model, model.reward_next), tabular.expected_next(model, cost_next)])
-    return tabular.evaluate(model, policy, per_step, gamma)[:, model.start]
