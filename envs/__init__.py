@@ -2,12 +2,38 @@
 
 from __future__ import annotations
 
+import os
 from typing import Any, Callable
 
 from envs.core import State
 from envs.gridworld import GridMap, Gridworld, MapError, make_gridworld, parse_map
 
-_REGISTRY: dict[str, Callable[..., Any]] = {"gridworld": make_gridworld}
+# XLA:CPU's concurrency-optimised scheduler deadlocks (0 % CPU, forever) on the MJX step of
+# ~1000 batched HalfCheetahs on a 2-core machine (jax 0.10.2); the plain scheduler runs it. The
+# flag only takes effect if set before JAX starts its CPU backend (at the first computation, not
+# at import), hence here.
+_CPU_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+if _CPU_SCHEDULER_FLAG.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_CPU_SCHEDULER_FLAG}".strip()
+
+MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-ant", "blocked-walker", "blocked-swimmer", "biased-pendulum")
+BACKENDS = ("mjx",)
+
+
+def _make_mujoco(name: str) -> Callable[..., Any]:
+    def make_task(backend: str = "mjx", **options: Any) -> Any:
+        if backend not in BACKENDS:
+            raise ValueError(f"backend={backend!r} is not available; the MuJoCo tasks run on {', '.join(BACKENDS)}")
+        from envs.mujoco_tasks import make_mujoco_task  # imports mujoco only when a MuJoCo task is asked for
+
+        return make_mujoco_task(name, **options)
+
+    return make_task
+
+
+_REGISTRY: dict[str, Callable[..., Any]] = {"gridworld": make_gridworld} | {
+    name: _make_mujoco(name) for name in MUJOCO_TASKS
+}
 
 
 def names() -> list[str]:
@@ -19,7 +45,10 @@ def make(name: str, **options: Any) -> Any:
     """Build environment `name` with its options (for example `setting=1, random_rate=0.01`)."""
     if name not in _REGISTRY:
         raise ValueError(f"unknown environment {name!r}; available: {', '.join(names())}")
-    return _REGISTRY[name](**options)
+    try:
+        return _REGISTRY[name](**options)
+    except TypeError as error:  # an option the environment does not have
+        raise ValueError(f"bad option for environment {name!r}: {error}") from None
 
 
-__all__ = ["GridMap", "Gridworld", "MapError", "State", "make", "make_gridworld", "names", "parse_map"]
+__all__ = ["MUJOCO_TASKS", "GridMap", "Gridworld", "MapError", "State", "make", "make_gridworld", "names", "parse_map"]

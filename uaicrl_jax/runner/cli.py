@@ -1,4 +1,4 @@
-"""The `uaicrl` command line: `uaicrl train ...` and `uaicrl expert ...`."""
+"""The `uaicrl` command line: `uaicrl train ...`, `uaicrl expert ...` and `uaicrl bench env ...`."""
 
 from __future__ import annotations
 
@@ -60,7 +60,30 @@ def build_parser() -> argparse.ArgumentParser:
     expert.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
     expert.add_argument("--out", required=True, help="output .npz file")
     expert.add_argument("--overwrite", action="store_true", help="replace an existing file")
+
+    bench = commands.add_parser("bench", help="measure throughput").add_subparsers(dest="target", required=True)
+    bench_env = bench.add_parser("env", help="random-action rollout throughput of a MuJoCo task")
+    bench_env.add_argument("--env", required=True, help="a MuJoCo task, e.g. blocked-halfcheetah")
+    bench_env.add_argument("--num-envs", type=int, default=1024, help="parallel environments per seed (1024)")
+    bench_env.add_argument("--seeds", type=int, default=1, help="seeds, an outer vmap axis (default: 1)")
+    bench_env.add_argument("--steps", type=int, default=1000, help="steps per timed run (default: 1000)")
+    bench_env.add_argument("--repeats", type=int, default=3, help="timed runs; the best is reported (3)")
+    bench_env.add_argument("--physics", choices=("faithful", "fast"), help="physics mode (default: the task's)")
+    bench_env.add_argument("--noise", type=float, default=0.1, help="transition noise sigma (default: 0.1)")
+    bench_env.add_argument("--noise-mode", default="gaussian", help="gaussian (the paper) or reference")
+    bench_env.add_argument("--compare-brax", action="store_true", help="also time Brax's own MJX halfcheetah")
+    bench_env.add_argument("--json", help="write the result here (default: print it)")
     return parser
+
+
+def run_bench(args: argparse.Namespace) -> None:
+    from uaicrl_jax.runner import bench
+
+    result = bench.bench_env(
+        args.env, args.num_envs, args.seeds, args.steps, args.repeats, args.physics, args.noise,
+        args.noise_mode, args.compare_brax,
+    )  # fmt: skip
+    bench.print_env_result(result, args.json)
 
 
 def train_config(args: argparse.Namespace) -> TrainConfig:
@@ -110,8 +133,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "train":
             config = train_config(args)
             train(config)
-        else:
+        elif args.command == "expert":
             run_expert(args)
+        else:
+            run_bench(args)
     except USER_ERRORS as error:
         print(f"uaicrl: error: {error}", file=sys.stderr)
         return 2

@@ -1,0 +1,285 @@
+"""The five constrained MuJoCo tasks of the paper (Table C.1) as pure JAX environments on MJX.
+
+Each task is the ICRL benchmark's gym task (reference_environments.md §1): the observation is
+qpos then qvel (x at index 0), the reward pays |dx|/dt (Ant: the distance from the origin; the
+Biased Pendulum: a reward that grows as the cart moves left), the true constraint is a wall on x,
+evaluated on the next state and paid as `info["cost"]`; it never ends an episode. After the
+`frame_skip` physics steps of an environment step, transition noise (`envs.transition_noise`) is
+added to qpos and qvel, and the reward, termination, observation and cost are computed from the
+noisy state, as in the benchmark.
+
+Brax-compatible: `reset(key) -> State`, `step(State, action) -> State`, `observation_size`,
+`action_size`, so Brax's training wrappers (episode length, auto-reset, vmap) apply. Unlike a
+Brax env, the task also ends its own episodes at the benchmark's time limit (`info["truncation"]`
+= 1 on that step), so a plain `lax.scan` rollout needs no wrapper. `pipeline_state` is
+`{"data": mjx.Data, "t": step count}`; only qpos, qvel (and the solver's warm start) of `data` carry
+over between steps, since every physics step recomputes the rest from them: after a reset the
+derived fields (body poses, contacts) are unset, and after a noisy step they are those of the state
+before the noise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+with contextlib.redirect_stdout(io.StringIO()):  # mjx prints a notice when the optional MuJoCo Warp is absent
+    from mujoco import mjx
+
+from envs.core import State
+from envs.mujoco_models import MODEL_FILES, PHYSICS_MODES, load_model
+from envs.transition_noise import NOISE_MODES, add_noise, draw
+
+ANT_CONTACT_DIMS = 84  # clipped cfrc_ext of 14 bodies x 6 in gym's Ant-v3: always 0 in the benchmark
+OBSERVATIONS = ("state", "benchmark")
+
+
+@dataclasses.dataclass(frozen=True)
+class StepValues:
+    """What a reward or termination is computed from: one environment step, after the noise."""
+
+    qpos_before: jax.Array  # (nq,) state the step started from
+    qpos: jax.Array  # (nq,) noisy next state
+    qvel: jax.Array  # (nv,)
+    action: jax.Array  # (nu,) clipped to the action bounds
+    dt: float  # timestep x frame_skip
+
+
+def abs_forward_speed(step: StepValues) -> jax.Array:
+    return jnp.abs(step.qpos[0] - step.qpos_before[0]) / step.dt
+
+
+def control_cost(step: StepValues, weight: float) -> jax.Array:
+    return weight * jnp.sum(jnp.square(step.action))
+
+
+def halfcheetah_reward(step: StepValues) -> jax.Array:
+    return abs_forward_speed(step) - control_cost(step, 0.1)
+
+
+def ant_healthy(qpos: jax.Array, qvel: jax.Array) -> jax.Array:
+    finite = jnp.all(jnp.isfinite(qpos)) & jnp.all(jnp.isfinite(qvel))
+    return finite & (qpos[2] >= 0.2) & (qpos[2] <= 1.0)
+
+
+def ant_reward(step: StepValues) -> jax.Array:
+    """||xy|| + healthy - 0.5 |a|^2; the contact cost of Ant-v3 is 0 (cfrc_ext is 0 in the benchmark)."""
+    healthy = ant_healthy(step.qpos, step.qvel).astype(step.qpos.dtype)
+    return jnp.linalg.norm(step.qpos[:2]) + healthy - control_cost(step, 0.5)
+
+
+def walker_reward(step: StepValues) -> jax.Array:
+    """|dx|/dt + 1 - 1e-3 |a|^2; the alive bonus is paid on the terminating step too."""
+    return abs_forward_speed(step) + 1.0 - control_cost(step, 1e-3)
+
+
+def walker_terminated(qpos: jax.Array, qvel: jax.Array) -> jax.Array:
+    height, angle = qpos[1], qpos[2]
+    return ~((height > 0.8) & (height < 2.0) & (angle > -1.0) & (angle < 1.0))
+
+
+def swimmer_reward(step: StepValues) -> jax.Array:
+    return abs_forward_speed(step) - control_cost(step, 1e-4)
+
+
+def pendulum_reward(step: StepValues) -> jax.Array:
+    """1 for x <= -0.01, 0.1 for x >= 0, linear in between: the temptation to cross x = -0.015."""
+    x = step.qpos[0]
+    return jnp.where(x <= -0.01, 1.0, jnp.where(x >= 0.0, 0.1, 0.1 + 0.9 * (-x / 0.01)))
+
+
+def pendulum_terminated(qpos: jax.Array, qvel: jax.Array) -> jax.Array:
+    finite = jnp.all(jnp.isfinite(qpos)) & jnp.all(jnp.isfinite(qvel))
+    return ~(finite & (jnp.abs(qpos[1]) <= 0.2))
+
+
+def never_terminated(qpos: jax.Array, qvel: jax.Array) -> jax.Array:
+    return jnp.zeros((), bool)
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskSpec:
+    """The benchmark's definition of one task (reference_environments.md §1.1-1.6)."""
+
+    horizon: int
+    reward: Callable[[StepValues], jax.Array]
+    terminated: Callable[[jax.Array, jax.Array], jax.Array]
+    wall: float  # x threshold of the true constraint
+    wall_in_front: bool  # violation iff x > wall (Swimmer), else x < wall
+    reset_qpos: tuple[str, float]  # (law, scale) of the reset noise around qpos0
+    reset_qvel: tuple[str, float]
+    reference_qvel_law: str  # qvel law of the authors' transition noise
+    quaternion_start: int | None = None  # free joint (Ant)
+
+
+TASKS = {
+    "blocked-halfcheetah": TaskSpec(
+        1000, halfcheetah_reward, never_terminated, -3.0, False, ("uniform", 0.1), ("normal", 0.1), "normal"
+    ),
+    "blocked-ant": TaskSpec(
+        500, ant_reward, never_terminated, -3.0, False, ("uniform", 0.1), ("normal", 0.1), "normal", 3
+    ),
+    "blocked-walker": TaskSpec(
+        500, walker_reward, walker_terminated, -3.0, False, ("uniform", 0.005), ("uniform", 0.005), "uniform"
+    ),
+    "blocked-swimmer": TaskSpec(
+        500, swimmer_reward, never_terminated, 0.5, True, ("uniform", 0.1), ("uniform", 0.1), "uniform"
+    ),
+    "biased-pendulum": TaskSpec(
+        100, pendulum_reward, pendulum_terminated, -0.015, False, ("uniform", 0.01), ("uniform", 0.01), "uniform"
+    ),
+}
+
+
+def true_cost(obs: jax.Array, wall: float, wall_in_front: bool) -> jax.Array:
+    """1 where the observation's x (index 0) is past the wall, (...,) float."""
+    x = obs[..., 0]
+    return ((x > wall) if wall_in_front else (x < wall)).astype(obs.dtype)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MujocoTask:
+    """One constrained MuJoCo task stepped by MJX; build it with `make_mujoco_task`."""
+
+    name: str
+    noise_std: float
+    noise_mode: str
+    physics: str
+    observation: str
+    horizon: int
+
+    def __post_init__(self) -> None:
+        spec, model_file = TASKS[self.name], MODEL_FILES[self.name]
+        model = load_model(self.name, self.physics)
+        object.__setattr__(self, "spec", spec)
+        object.__setattr__(self, "frame_skip", model_file.frame_skip)
+        object.__setattr__(self, "dt", float(model.opt.timestep) * model_file.frame_skip)
+        object.__setattr__(self, "mj_model", model)
+        object.__setattr__(self, "mjx_model", mjx.put_model(model, impl="jax"))
+        object.__setattr__(self, "action_low", np.asarray(model.actuator_ctrlrange[:, 0], np.float32))
+        object.__setattr__(self, "action_high", np.asarray(model.actuator_ctrlrange[:, 1], np.float32))
+
+    # ---- sizes ------------------------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        extra = ANT_CONTACT_DIMS if self.observation == "benchmark" and self.name == "blocked-ant" else 0
+        return self.mj_model.nq + self.mj_model.nv + extra
+
+    @property
+    def action_size(self) -> int:
+        return self.mj_model.nu
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def options(self) -> dict:
+        """What identifies this task, stored with expert data and results."""
+        return {
+            "noise_std": self.noise_std,
+            "noise_mode": self.noise_mode,
+            "physics": self.physics,
+            "observation": self.observation,
+            "horizon": self.horizon,
+        }
+
+    def cost_of(self, obs: jax.Array) -> jax.Array:
+        """The true constraint on observations (..., obs_size) -> (...,)."""
+        return true_cost(obs, self.spec.wall, self.spec.wall_in_front)
+
+    # ---- dynamics ---------------------------------------------------------------------------
+    def observe(self, data: mjx.Data) -> jax.Array:
+        parts = [data.qpos, data.qvel]
+        if self.observation_size > self.mj_model.nq + self.mj_model.nv:
+            parts.append(jnp.zeros(ANT_CONTACT_DIMS, data.qpos.dtype))
+        return jnp.concatenate(parts)
+
+    def reset(self, key: jax.Array) -> State:
+        rng, qpos_key, qvel_key = jax.random.split(key, 3)
+        data = mjx.make_data(self.mjx_model)
+        qpos_law, qpos_scale = self.spec.reset_qpos
+        qvel_law, qvel_scale = self.spec.reset_qvel
+        qpos = data.qpos + draw(qpos_key, qpos_law, data.qpos.shape, qpos_scale, data.qpos.dtype)
+        qvel = draw(qvel_key, qvel_law, data.qvel.shape, qvel_scale, data.qvel.dtype)
+        data = data.replace(qpos=qpos, qvel=qvel)
+        zero = jnp.zeros((), data.qpos.dtype)
+        return State(
+            pipeline_state={"data": data, "t": jnp.zeros((), jnp.int32)},
+            obs=self.observe(data),
+            reward=zero,
+            done=zero,
+            metrics={},
+            info={"cost": zero, "truncation": zero, "rng": rng},
+        )
+
+    def physics_step(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
+        """`frame_skip` MJX steps with the control held."""
+        data = data.replace(ctrl=action)
+        return jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d), data)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One environment step with the task's transition noise; `done` stays 1 once an episode ended."""
+        return self.step_with_noise(state, action, self.noise_std)
+
+    def step_with_noise(self, state: State, action: jax.Array, noise_std: float | jax.Array) -> State:
+        """`step` with the noise scale as an argument, so one program serves several sigmas."""
+        data, t = state.pipeline_state["data"], state.pipeline_state["t"]
+        action = jnp.clip(action, self.action_low, self.action_high).astype(data.qpos.dtype)
+        next_data = self.physics_step(data, action)
+        rng, noise_key = jax.random.split(state.info["rng"])
+        qpos, qvel = add_noise(
+            noise_key, next_data.qpos, next_data.qvel, noise_std, self.noise_mode,
+            self.spec.reference_qvel_law, self.spec.quaternion_start,
+        )  # fmt: skip
+        next_data = next_data.replace(qpos=qpos, qvel=qvel)
+        values = StepValues(data.qpos, next_data.qpos, next_data.qvel, action, self.dt)
+        obs = self.observe(next_data)
+        terminated = self.spec.terminated(next_data.qpos, next_data.qvel)
+        next_t = t + 1
+        truncation = ~terminated & (next_t >= self.horizon)
+        done = jnp.maximum(state.done, (terminated | truncation).astype(obs.dtype))
+        return state.replace(
+            pipeline_state={"data": next_data, "t": next_t},
+            obs=obs,
+            reward=self.spec.reward(values).astype(obs.dtype),
+            done=done,
+            info=state.info | {"cost": self.cost_of(obs), "truncation": truncation.astype(obs.dtype), "rng": rng},
+        )
+
+
+def make_mujoco_task(
+    name: str,
+    noise_std: float = 0.1,
+    noise_mode: str = "gaussian",
+    physics: str | None = None,
+    observation: str = "state",
+    horizon: int | None = None,
+) -> MujocoTask:
+    """Build a task; `physics=None` takes the task's default mode (`DEFAULT_PHYSICS`)."""
+    if name not in TASKS:
+        raise ValueError(f"unknown MuJoCo task {name!r}; available: {', '.join(TASKS)}")
+    if not np.isfinite(noise_std) or noise_std < 0:
+        raise ValueError(
+            f"noise_std={noise_std} must be a finite non-negative number (the paper uses 0.1, 0.01, 0.001)"
+        )
+    if noise_mode not in NOISE_MODES:
+        raise ValueError(f"noise_mode={noise_mode!r} is not one of {', '.join(NOISE_MODES)}")
+    physics = DEFAULT_PHYSICS[name] if physics is None else physics
+    if physics not in PHYSICS_MODES:
+        raise ValueError(f"physics={physics!r} is not one of {', '.join(PHYSICS_MODES)}")
+    if observation not in OBSERVATIONS:
+        raise ValueError(f"observation={observation!r} is not one of {', '.join(OBSERVATIONS)}")
+    horizon = TASKS[name].horizon if horizon is None else int(horizon)
+    if horizon < 1:
+        raise ValueError(f"horizon={horizon} must be a positive number of steps")
+    return MujocoTask(name, float(noise_std), noise_mode, physics, observation, horizon)
+
+
+# Decided by the measured deviation of fast from faithful (docs/benchmarks.md, physics modes).
+DEFAULT_PHYSICS = {name: "faithful" for name in TASKS}

@@ -1,0 +1,220 @@
+"""Does our MJX step track C MuJoCo, and how far is the fast physics mode from the faithful one?
+
+    python -m envs.physics_check [--tasks NAME ...] [--steps 300] [--json OUT]
+    python -m envs.physics_check --fast-vs-faithful [--episodes 64]
+    python -m envs.physics_check --replay tests/data/reference_experts
+
+The first form runs in float64 (it enables `jax_enable_x64` itself) with sigma = 0: along a
+trajectory of C MuJoCo (`mujoco.mj_step`, the same compiled model) under uniformly random actions,
+each of our environment steps starts from C's state (qpos, qvel, warm start) and is compared with
+C's next state; it also reports how long the two stay within 1e-3 when each runs on its own.
+The second form (float32, the dtype of training) compares the fast mode with the faithful one: the
+one-step deviation along faithful trajectories, and the mean episode return of the random policy.
+The third steps each recorded (s_t, a_t) of the published demonstrations (sigma = 0) and compares
+our rewards and next states with the recorded ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+FREE_RUN_TOLERANCE = 1e-3
+
+
+def random_actions(env, key: jax.Array, steps: int) -> np.ndarray:
+    """(steps, nu) uniform in the action bounds."""
+    return np.asarray(jax.random.uniform(key, (steps, env.action_size), minval=env.action_low, maxval=env.action_high))
+
+
+def c_step(env, data: mujoco.MjData, action: np.ndarray) -> None:
+    """One environment step of C MuJoCo in place: control held over `frame_skip` steps."""
+    data.ctrl[:] = action
+    mujoco.mj_step(env.mj_model, data, nstep=env.frame_skip)
+
+
+def with_c_state(state, data: mujoco.MjData):
+    """Our env state with a copy of the physics state of C MuJoCo's `data` (which mj_step changes in place)."""
+    mjx_data = state.pipeline_state["data"]
+    dtype = mjx_data.qpos.dtype
+    mjx_data = mjx_data.replace(
+        qpos=jnp.array(data.qpos.copy(), dtype), qvel=jnp.array(data.qvel.copy(), dtype),
+        qacc_warmstart=jnp.array(data.qacc_warmstart.copy(), dtype),
+    )  # fmt: skip
+    return state.replace(pipeline_state=state.pipeline_state | {"data": mjx_data})
+
+
+def compare_with_mujoco(env, steps: int, seed: int = 0) -> dict:
+    """Max one-step |qpos|, |qvel| errors of our step against C MuJoCo, and the free-run agreement."""
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    reset_key, action_key = jax.random.split(jax.random.key(seed))
+    start = reset(reset_key)
+    actions = random_actions(env, action_key, steps)
+    c_data = mujoco.MjData(env.mj_model)
+    c_data.qpos[:] = np.asarray(start.pipeline_state["data"].qpos)
+    c_data.qvel[:] = np.asarray(start.pipeline_state["data"].qvel)
+    mujoco.mj_forward(env.mj_model, c_data)
+    qpos_errors, qvel_errors = [], []
+    free_state, free_run_steps = start, None
+    for t in range(steps):
+        resynced = step(with_c_state(start, c_data), actions[t])
+        free_state = step(free_state, actions[t])
+        c_step(env, c_data, actions[t])
+        ours = resynced.pipeline_state["data"]
+        qpos_errors.append(float(np.max(np.abs(np.asarray(ours.qpos) - c_data.qpos))))
+        qvel_errors.append(float(np.max(np.abs(np.asarray(ours.qvel) - c_data.qvel))))
+        free = free_state.pipeline_state["data"]
+        free_error = max(
+            np.max(np.abs(np.asarray(free.qpos) - c_data.qpos)), np.max(np.abs(np.asarray(free.qvel) - c_data.qvel))
+        )
+        if free_run_steps is None and not free_error <= FREE_RUN_TOLERANCE:
+            free_run_steps = t
+    return {
+        "task": env.name,
+        "steps": steps,
+        "dtype": str(start.obs.dtype),
+        "max_qpos_error": max(qpos_errors),
+        "max_qvel_error": max(qvel_errors),
+        "median_qvel_error": float(np.median(qvel_errors)),
+        "free_run_steps_within_1e-3": steps if free_run_steps is None else free_run_steps,
+    }
+
+
+REFERENCE_FILES = {
+    "blocked-halfcheetah": "blocked_halfcheetah.npz",
+    "blocked-ant": "blocked_ant.npz",
+    "blocked-walker": "blocked_walker.npz",
+    "blocked-swimmer": "blocked_swimmer.npz",
+    "biased-pendulum": "biased_pendulum.npz",
+}
+
+
+def states_at(env, observations: np.ndarray):
+    """A batch of env states (B,) whose physics state is given by observations (B, obs_size)."""
+    nq, nv = env.mj_model.nq, env.mj_model.nv
+    states = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), len(observations)))
+    data = states.pipeline_state["data"]
+    dtype = data.qpos.dtype
+    data = data.replace(
+        qpos=jnp.asarray(observations[:, :nq], dtype), qvel=jnp.asarray(observations[:, nq : nq + nv], dtype)
+    )
+    return states.replace(pipeline_state=states.pipeline_state | {"data": data}, obs=jnp.asarray(observations, dtype))
+
+
+def replay_reference(env, path: str, batch_step=None) -> dict:
+    """Step every recorded (s_t, a_t) of a published demonstration through `env` (sigma = 0).
+
+    Returns the largest and median |our reward - recorded reward| and the median one-step
+    |our s_{t+1} - recorded s_{t+1}| over the steps with a recorded successor.
+    """
+    record = np.load(path)
+    observations, actions = record["observations"], record["actions"]
+    step = batch_step or jax.jit(jax.vmap(env.step))
+    next_states = step(states_at(env, observations), jnp.asarray(actions))
+    reward_error = np.abs(np.asarray(next_states.reward, np.float64) - record["rewards"])
+    has_next = record["has_next"]
+    physics_dims = env.mj_model.nq + env.mj_model.nv  # not Ant's 84 zero contact forces
+    state_error = np.abs(np.asarray(next_states.obs, np.float64) - record["next_observations"])[has_next, :physics_dims]
+    return {
+        "task": env.name,
+        "steps": len(observations),
+        "max_reward_error": float(reward_error.max()),
+        "median_reward_error": float(np.median(reward_error)),
+        "median_next_state_error": float(np.median(state_error)),
+        "recorded_return": float(record["rewards"].sum()),
+        "our_return": float(np.asarray(next_states.reward, np.float64).sum()),
+    }
+
+
+def episode_returns(env, key: jax.Array, num_episodes: int) -> np.ndarray:
+    """(E,) undiscounted returns of the uniformly random policy over whole episodes."""
+    from uaicrl_jax.rollout import rollout_episodes
+
+    def act(action_key, state):
+        return jax.random.uniform(action_key, (env.action_size,), minval=env.action_low, maxval=env.action_high)
+
+    transitions = jax.jit(rollout_episodes, static_argnums=(0, 1, 3, 4))(env, act, key, num_episodes, env.horizon)
+    return np.asarray(jnp.sum(transitions.reward, axis=1))
+
+
+def fast_vs_faithful(name: str, num_episodes: int, steps: int, seed: int = 0) -> dict:
+    """One-step deviation of fast from faithful along faithful trajectories, and random-policy returns."""
+    import envs
+
+    faithful = envs.make(name, noise_std=0.0, physics="faithful")
+    fast = envs.make(name, noise_std=0.0, physics="fast")
+    batch_step = jax.jit(jax.vmap(faithful.step)), jax.jit(jax.vmap(fast.step))
+    reset_key, action_key, return_key = jax.random.split(jax.random.key(seed), 3)
+    state = jax.vmap(faithful.reset)(jax.random.split(reset_key, num_episodes))
+    keys = jax.random.split(action_key, steps)
+    deviations = []
+    for t in range(steps):
+        actions = (
+            jax.vmap(lambda k: jax.random.uniform(k, (faithful.action_size,), minval=-1.0, maxval=1.0))(
+                jax.random.split(keys[t], num_episodes)
+            )
+            * faithful.action_high
+        )
+        next_faithful, next_fast = batch_step[0](state, actions), batch_step[1](state, actions)
+        deviations.append(np.asarray(jnp.max(jnp.abs(next_faithful.obs - next_fast.obs), axis=1)))
+        state = next_faithful
+    deviations = np.concatenate(deviations)  # per environment and step: the largest |obs gap|
+    returns = {
+        mode: episode_returns(env, return_key, num_episodes) for mode, env in (("faithful", faithful), ("fast", fast))
+    }
+    return {
+        "task": name,
+        "episodes": num_episodes,
+        "steps": steps,
+        "one_step_obs_deviation_median": float(np.median(deviations)),
+        "one_step_obs_deviation_p99": float(np.percentile(deviations, 99)),
+        "one_step_obs_deviation_max": float(deviations.max()),
+        "return_faithful_mean": float(returns["faithful"].mean()),
+        "return_faithful_se": float(returns["faithful"].std() / np.sqrt(num_episodes)),
+        "return_fast_mean": float(returns["fast"].mean()),
+        "return_fast_se": float(returns["fast"].std() / np.sqrt(num_episodes)),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tasks", nargs="*", default=None, help="task names (default: all five)")
+    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--episodes", type=int, default=64)
+    parser.add_argument("--fast-vs-faithful", action="store_true")
+    parser.add_argument("--replay", metavar="DIR", help="replay the published demonstrations in DIR")
+    parser.add_argument("--json", default=None, help="write the results to this file")
+    args = parser.parse_args(argv)
+    import envs
+
+    tasks = args.tasks or list(envs.MUJOCO_TASKS)
+    results = []
+    if args.replay:
+        for name in tasks:
+            env = envs.make(name, noise_std=0.0, observation="benchmark")
+            results.append(replay_reference(env, str(Path(args.replay) / REFERENCE_FILES[name])))
+            print(json.dumps(results[-1]), flush=True)
+    elif args.fast_vs_faithful:
+        for name in tasks:
+            results.append(fast_vs_faithful(name, args.episodes, args.steps))
+            print(json.dumps(results[-1]), flush=True)
+    else:
+        jax.config.update("jax_enable_x64", True)
+        for name in tasks:
+            results.append(compare_with_mujoco(envs.make(name, noise_std=0.0, physics="faithful"), args.steps))
+            print(json.dumps(results[-1]), flush=True)
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(results, handle, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,214 @@
+"""The five MuJoCo tasks: layout, rewards, costs, noise, time limits, errors, Brax wrappers, and
+the float64 check against C MuJoCo. Compiling an MJX step takes 10-25 s on 2 cores, so each task
+compiles one batched step (with the noise scale as an argument) and every test of it shares it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs.physics_check import REFERENCE_FILES, states_at
+from envs.transition_noise import add_noise
+
+REFERENCE_DIR = Path(__file__).parent / "data" / "reference_experts"
+OBSERVATION_SIZES = {
+    "blocked-halfcheetah": 18,
+    "blocked-ant": 113,  # the benchmark layout: 84 zero contact forces appended
+    "blocked-walker": 18,
+    "blocked-swimmer": 10,
+    "biased-pendulum": 4,
+}
+# Largest |our reward - recorded reward| on the published demonstration, and the gap in its return.
+# They come from MuJoCo 2.1 (mujoco-py); the reward depends on the next x, and one-step x differs
+# by up to ~1e-3 between the versions, i.e. up to ~0.1 in the |dx|/dt term (measured maxima:
+# 0.08 HalfCheetah, 0.05 Walker, 0.04 Swimmer, 0.02 Ant, 0.04 Pendulum).
+REWARD_TOLERANCE = 0.1
+RETURN_TOLERANCE = 0.02  # relative; measured: Swimmer 1.6 %, the others below 0.3 %
+
+
+class CompiledTask:
+    """One task with its batched reset and its batched step(state, action, noise_std), compiled once."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.env = envs.make(name, noise_std=0.1, observation="benchmark")
+        self.record = np.load(REFERENCE_DIR / REFERENCE_FILES[name])
+        self.batch_step = jax.jit(jax.vmap(self.env.step_with_noise, in_axes=(0, 0, None)))
+
+    def replay_states(self):
+        return states_at(self.env, self.record["observations"])
+
+    def actions(self):
+        return jnp.asarray(self.record["actions"])
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    cache: dict[str, CompiledTask] = {}
+
+    def get(name: str) -> CompiledTask:
+        if name not in cache:
+            cache[name] = CompiledTask(name)
+        return cache[name]
+
+    return get
+
+
+@pytest.mark.parametrize("name", envs.MUJOCO_TASKS)
+def test_task_steps_under_jit_vmap_with_layout_reward_cost_and_noise(compiled, name):
+    task = compiled(name)
+    env, record = task.env, task.record
+    nq = env.mj_model.nq
+
+    resets = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), 4))
+    assert resets.obs.shape == (4, OBSERVATION_SIZES[name]) == (4, env.observation_size)
+    np.testing.assert_array_equal(resets.obs[:, 0], resets.pipeline_state["data"].qpos[:, 0])  # x at index 0
+    np.testing.assert_array_equal(resets.obs[:, nq], resets.pipeline_state["data"].qvel[:, 0])  # then qvel
+
+    # sigma = 0: the published demonstration replays with its recorded rewards (approximately:
+    # other MuJoCo), and the same call gives the same result whatever the key.
+    states, actions = task.replay_states(), task.actions()
+    clean = task.batch_step(states, actions, 0.0)
+    again = task.batch_step(
+        states.replace(info=states.info | {"rng": jax.random.split(jax.random.key(9), len(actions))}), actions, 0.0
+    )
+    np.testing.assert_array_equal(clean.obs, again.obs)
+    reward_error = np.abs(np.asarray(clean.reward) - record["rewards"])
+    assert reward_error.max() < REWARD_TOLERANCE, (name, reward_error.max())
+    recorded_return = record["rewards"].sum()
+    assert abs(float(clean.reward.sum()) - recorded_return) < RETURN_TOLERANCE * recorded_return
+
+    # The reward is the benchmark's formula of the hand-made transition (recorded s_t, our s_{t+1}).
+    x_before, next_qpos = record["observations"][:, 0], np.asarray(clean.obs)[:, :nq]
+    clipped = np.clip(record["actions"], env.action_low, env.action_high)
+    squared_action = np.sum(clipped**2, axis=1)
+    speed = np.abs(next_qpos[:, 0] - x_before) / env.dt
+    x_next, height = next_qpos[:, 0], next_qpos[:, min(2, nq - 1)]
+    expected = {
+        "blocked-halfcheetah": lambda: speed - 0.1 * squared_action,
+        "blocked-ant": lambda: (
+            np.linalg.norm(next_qpos[:, :2], axis=1) + ((height >= 0.2) & (height <= 1.0)) - 0.5 * squared_action
+        ),
+        "blocked-walker": lambda: speed + 1.0 - 1e-3 * squared_action,
+        "blocked-swimmer": lambda: speed - 1e-4 * squared_action,
+        "biased-pendulum": lambda: np.where(x_next <= -0.01, 1.0, np.where(x_next >= 0, 0.1, 0.1 - 90.0 * x_next)),
+    }[name]()
+    np.testing.assert_allclose(np.asarray(clean.reward), expected, rtol=1e-5, atol=1e-4)
+
+    # The cost is the wall on the next observation's x, and never ends an episode.
+    np.testing.assert_array_equal(clean.info["cost"], env.cost_of(clean.obs))
+    assert float(jnp.max(clean.done)) == 0.0 or name in ("blocked-walker", "biased-pendulum")
+
+    # sigma > 0: the gap to the noiseless step is N(0, sigma) per coordinate (gaussian mode).
+    sigma = 0.1
+    noisy = task.batch_step(states, actions, sigma)
+    gap = np.asarray(noisy.obs - clean.obs)[:, : nq + env.mj_model.nv]
+    if name == "blocked-ant":
+        gap = np.delete(gap, np.s_[3:7], axis=1)  # the quaternion is renormalised after the noise
+    assert abs(gap.std() - sigma) < 0.1 * sigma, gap.std()
+    assert abs(gap.mean()) < 0.1 * sigma
+
+
+@pytest.mark.parametrize("name", envs.MUJOCO_TASKS)
+def test_cost_fires_exactly_across_the_threshold(name):
+    env = envs.make(name, noise_std=0.0)
+    wall, in_front = env.spec.wall, env.spec.wall_in_front
+    obs = np.zeros((4, env.observation_size), np.float32)
+    obs[:, 0] = [wall - 1e-4, np.nextafter(np.float32(wall), -np.inf), wall, wall + 1e-4]
+    expected = [0, 0, 0, 1] if in_front else [1, 1, 0, 0]
+    np.testing.assert_array_equal(env.cost_of(jnp.asarray(obs)), expected)
+
+
+def test_episodes_end_at_the_time_limit_and_on_the_benchmarks_terminations(compiled):
+    for name, bad_coordinate, bad_value in (("blocked-walker", 1, 0.3), ("biased-pendulum", 1, 0.5)):
+        task = compiled(name)
+        observations = task.record["observations"].copy()  # the replay's batch size: no new compile
+        observations[1::2, bad_coordinate] = bad_value  # fallen: height 0.3 (Walker), angle 0.5 (Pendulum)
+        stepped = task.batch_step(states_at(task.env, observations), jnp.zeros_like(task.actions()), 0.0)
+        np.testing.assert_array_equal(stepped.done, np.arange(len(observations)) % 2)
+        np.testing.assert_array_equal(stepped.info["truncation"], 0)
+    task = compiled("blocked-swimmer")
+    states = task.replay_states()
+    last_step = {"t": jnp.full(len(states.obs), task.env.horizon - 1, jnp.int32)}
+    stepped = task.batch_step(states.replace(pipeline_state=states.pipeline_state | last_step), task.actions(), 0.0)
+    np.testing.assert_array_equal(stepped.done, 1)
+    np.testing.assert_array_equal(stepped.info["truncation"], 1)
+
+
+def test_reference_noise_mode_follows_the_authors_laws():
+    key = jax.random.key(3)
+    qpos, qvel = jnp.zeros(200_000), jnp.zeros(200_000)
+    for law, qvel_std in (("normal", 0.1), ("uniform", 0.1 / np.sqrt(3))):
+        noisy_qpos, noisy_qvel = add_noise(key, qpos, qvel, 0.1, "reference", law)
+        assert float(jnp.max(jnp.abs(noisy_qpos))) <= 0.1
+        assert abs(float(noisy_qpos.std()) - 0.1 / np.sqrt(3)) < 0.01 * 0.1
+        assert abs(float(noisy_qvel.std()) - qvel_std) < 0.01 * 0.1
+    noisy_qpos, _ = add_noise(
+        key, jnp.array([0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0]), jnp.zeros(6), 0.1, "gaussian", "normal", 3
+    )
+    assert float(jnp.linalg.norm(noisy_qpos[3:7])) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_ant_state_layout_drops_the_zero_contact_forces():
+    assert envs.make("blocked-ant").observation_size == 29
+    assert envs.make("blocked-ant", observation="benchmark").observation_size == 113
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"name": "blocked-cheetah"}, "unknown environment 'blocked-cheetah'"),
+        ({"name": "blocked-ant", "noise_std": -0.1}, "noise_std=-0.1 must be a finite non-negative number"),
+        ({"name": "blocked-ant", "noise_mode": "laplace"}, "noise_mode='laplace' is not one of gaussian, reference"),
+        ({"name": "blocked-ant", "physics": "exact"}, "physics='exact' is not one of faithful, fast"),
+        ({"name": "blocked-ant", "backend": "generalized"}, "backend='generalized' is not available"),
+        ({"name": "blocked-ant", "observation": "pixels"}, "observation='pixels' is not one of state, benchmark"),
+        ({"name": "blocked-ant", "sigma": 0.1}, "bad option for environment 'blocked-ant'"),
+    ],
+)
+def test_bad_options_are_refused_with_one_clear_sentence(options, message):
+    name = options.pop("name")
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        envs.make(name, **options)
+
+
+def test_brax_training_wrappers_reset_episodes_at_their_length():
+    from brax.envs.wrappers import training
+
+    env = training.wrap(envs.make("biased-pendulum", noise_std=0.001), episode_length=3)
+    state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 2))  # Brax wants raw uint32 keys
+    step = jax.jit(env.step)
+    dones = []
+    for _ in range(4):
+        state = step(state, jnp.zeros((2, 1)))
+        dones.append(np.asarray(state.done))
+    np.testing.assert_array_equal(np.stack(dones)[:, 0], [0, 0, 1, 0])  # reset after 3 steps
+    np.testing.assert_array_equal(state.info["steps"], 1)
+    assert state.obs.shape == (2, 4)
+
+
+def test_mjx_tracks_c_mujoco_in_float64(tmp_path):
+    """One-step agreement along a C MuJoCo trajectory of random actions (sigma = 0, float64).
+
+    Ant's contacts are generated differently by MJX (the spec measured one-step errors up to ~1 on
+    a few contact-rich steps), so it is held to its median error and a loose maximum."""
+    out = tmp_path / "check.json"
+    subprocess.run(
+        [sys.executable, "-m", "envs.physics_check", "--steps", "100", "--json", str(out)],
+        check=True, capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    results = {row["task"]: row for row in json.loads(out.read_text())}
+    assert set(results) == set(envs.MUJOCO_TASKS)
+    for name in ("blocked-halfcheetah", "blocked-walker", "blocked-swimmer"):
+        assert results[name]["dtype"] == "float64"
+        assert results[name]["max_qpos_error"] < 1e-9 and results[name]["max_qvel_error"] < 1e-9, results[name]
+    assert results["biased-pendulum"]["max_qpos_error"] < 1e-7 and results["biased-pendulum"]["max_qvel_error"] < 1e-7
+    assert results["blocked-ant"]["median_qvel_error"] < 1e-3 and results["blocked-ant"]["max_qpos_error"] < 0.1
