@@ -37,6 +37,7 @@ def test_check_risk_messages():
     risk.check_risk("cvar", 0.25)
     with pytest.raises(ValueError, match="risk level 0 is outside"):
         risk.check_risk("cvar", 0)
-    with pytest.raises(ValueError, match="'wang' is not one of"):
-        risk.check_risk("wang", 0.5)
+    with pytest.raises(ValueError, match="'entropic' is not one of"):
+        risk.check_risk("entropic", 0.5)
+
     assert math.isclose(float(risk.risk(jnp.array([1.0, 3.0]), "expectation", 0.1)), 2.0)

@@ -3,7 +3,9 @@
 Quantiles q_0 <= ... <= q_{N-1} sit at levels tau_i = (i + 0.5) / N; atom i carries the
 probability mass of the interval [i/N, (i+1)/N). High cost is bad, so the tail that matters is
 the upper one: CVaR_alpha is the mean of the worst alpha-fraction of the distribution
-(alpha = 1 is the expectation), VaR_alpha its (1 - alpha)-quantile.
+(alpha = 1 is the expectation), VaR_alpha its (1 - alpha)-quantile. Two further measures the paper
+names as future work: Wang's distortion (level = eta >= 0, the shift of the normal quantile
+towards high costs; eta = 0 is the expectation) and the entropic VaR at level alpha in (0, 1].
 """
 
 from __future__ import annotations
@@ -11,14 +13,17 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-RISK_MEASURES = ("expectation", "cvar", "var")
+RISK_MEASURES = ("expectation", "cvar", "var", "wang", "evar")
 
 
 def check_risk(measure: str, level: float) -> None:
     """Raise a clear error for a measure or level the solvers do not accept."""
     if measure not in RISK_MEASURES:
         raise ValueError(f"risk measure {measure!r} is not one of {', '.join(RISK_MEASURES)}")
-    if not 0.0 < float(level) <= 1.0:
+    if measure == "wang":
+        if not 0.0 <= float(level) < float("inf"):
+            raise ValueError(f"risk level {level} of the Wang measure is eta, which must be finite and >= 0")
+    elif not 0.0 < float(level) <= 1.0:
         raise ValueError(f"risk level {level} is outside (0, 1]; CVaR at level 1 is the expectation")
 
 
@@ -49,6 +54,31 @@ def var(quantiles: jax.Array, level: jax.Array | float) -> jax.Array:
     return jnp.take(quantiles, index, axis=-1)
 
 
+def wang(quantiles: jax.Array, eta: jax.Array | float) -> jax.Array:
+    """(...,) Wang's distorted mean: atom i weighs g((i+1)/N) - g(i/N), g(u) = Phi(Phi^-1(u) - eta).
+
+    For a normal cost N(mu, sigma^2) it is mu + eta sigma; eta > 0 weighs the high costs more."""
+    num = quantiles.shape[-1]
+    edges = jnp.arange(num + 1, dtype=quantiles.dtype) / num
+    distorted = jax.scipy.stats.norm.cdf(jax.scipy.stats.norm.ppf(edges) - eta)  # ppf(0) = -inf -> 0
+    return jnp.sum(quantiles * jnp.diff(distorted), axis=-1)
+
+
+def evar(quantiles: jax.Array, level: jax.Array | float, num_grid: int = 241) -> jax.Array:
+    """(...,) entropic VaR_alpha = inf_{z>0} (log E[exp(z X)] - log alpha) / z of the N atoms.
+
+    The infimum is taken over a log-spaced grid of z scaled by the spread of the atoms; for a normal
+    cost it is mu + sigma sqrt(-2 log alpha), for alpha = 1 the expectation (the limit z -> 0)."""
+    num = quantiles.shape[-1]
+    mean = jnp.mean(quantiles, axis=-1, keepdims=True)
+    spread = jnp.std(quantiles, axis=-1, keepdims=True) + 1e-8
+    z = jnp.exp(jnp.linspace(-8.0, 6.0, num_grid, dtype=quantiles.dtype)) / spread  # (..., G)
+    centred = (quantiles - mean)[..., None, :] * z[..., :, None]  # (..., G, N)
+    log_mgf = jax.scipy.special.logsumexp(centred, axis=-1) - jnp.log(num)
+    bound = (log_mgf - jnp.log(jnp.asarray(level, quantiles.dtype))) / z
+    return mean[..., 0] + jnp.min(bound, axis=-1)
+
+
 def risk(quantiles: jax.Array, measure: str, level: jax.Array | float) -> jax.Array:
     """Apply the named risk measure over the last axis."""
     if measure == "expectation":
@@ -57,4 +87,8 @@ def risk(quantiles: jax.Array, measure: str, level: jax.Array | float) -> jax.Ar
         return cvar(quantiles, level)
     if measure == "var":
         return var(quantiles, level)
+    if measure == "wang":
+        return wang(quantiles, level)
+    if measure == "evar":
+        return evar(quantiles, level)
     raise ValueError(f"risk measure {measure!r} is not one of {', '.join(RISK_MEASURES)}")

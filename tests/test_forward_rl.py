@@ -1,0 +1,130 @@
+"""Pieces of the continuous forward solvers against hand computations and closed forms: GAE with
+truncation, the risk measures, the quantile heads, quantile regression, the Lagrange updates."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from uaicrl_jax import lagrangian, risk
+from uaicrl_jax.gae import gae
+from uaicrl_jax.quantile_critic import (
+    PlainQuantiles,
+    SplineQuantiles,
+    bellman_targets,
+    quantile_huber_loss,
+    rational_quadratic_spline,
+)
+
+
+def test_gae_bootstraps_at_time_limits_but_not_at_terminations():
+    rewards = jnp.array([1.0, 2.0, 3.0, 4.0])
+    values = jnp.array([0.5, 1.0, 1.5, 2.0])
+    next_values = jnp.array([1.0, 1.5, 9.0, 3.0])  # step 2 hit the time limit; V(its last state) = 9
+    terminated = jnp.array([0.0, 0.0, 0.0, 1.0])
+    truncated = jnp.array([0.0, 0.0, 1.0, 0.0])
+    advantages, returns = gae(rewards, values, next_values, terminated, truncated, 0.9, 0.8)
+    # by hand: delta = [1 + .9 - .5, 2 + 1.35 - 1, 3 + 8.1 - 1.5, 4 - 2]; A_t = delta_t + .72 A_{t+1}
+    # except across the truncation (t = 2) and the termination (t = 3).
+    a3 = 2.0
+    a2 = 9.6
+    a1 = 2.35 + 0.72 * a2
+    a0 = 1.4 + 0.72 * a1
+    np.testing.assert_allclose(advantages, [a0, a1, a2, a3], rtol=1e-6)
+    np.testing.assert_allclose(returns, np.array([a0, a1, a2, a3]) + values, rtol=1e-6)
+
+
+def normal_quantiles(mean: float, std: float, num: int) -> jax.Array:
+    return mean + std * jax.scipy.stats.norm.ppf(risk.quantile_levels(num))
+
+
+def test_wang_and_evar_match_their_closed_forms_for_a_normal_cost():
+    quantiles = normal_quantiles(1.0, 2.0, 4000)
+    assert float(risk.wang(quantiles, 0.0)) == pytest.approx(1.0, abs=1e-3)
+    assert float(risk.wang(quantiles, 0.5)) == pytest.approx(1.0 + 0.5 * 2.0, rel=5e-3)
+    assert float(risk.evar(quantiles, 0.1)) == pytest.approx(1.0 + 2.0 * np.sqrt(-2 * np.log(0.1)), rel=0.02)
+    assert float(risk.evar(quantiles, 1.0)) == pytest.approx(1.0, abs=1e-2)
+    # the orderings that make them risk measures: mean <= CVaR <= EVaR at the same level
+    assert float(risk.expectation(quantiles)) < float(risk.cvar(quantiles, 0.1)) < float(risk.evar(quantiles, 0.1))
+    with pytest.raises(ValueError, match="eta, which must be finite and >= 0"):
+        risk.check_risk("wang", -1.0)
+
+
+def test_rational_quadratic_spline_is_the_identity_for_uniform_bins_and_unit_slopes():
+    x = jnp.linspace(0.0, 1.0, 33)
+    bins = jnp.full(8, 1 / 8)
+    y = rational_quadratic_spline(x, bins, bins, jnp.ones(9), jnp.array(-2.0), jnp.array(3.0))
+    np.testing.assert_allclose(y, -2.0 + 3.0 * x, atol=1e-6)
+
+
+@pytest.mark.parametrize("head", [SplineQuantiles(16, 8, (32, 32)), PlainQuantiles(16, (32, 32))])
+def test_quantile_heads_never_cross(head):
+    obs = jax.random.normal(jax.random.key(0), (64, 5)) * 3.0
+    params = head.init(jax.random.key(1), obs)
+    quantiles = head.apply(params, obs)
+    assert quantiles.shape == (64, 16)
+    assert bool(jnp.all(jnp.diff(quantiles, axis=-1) >= 0.0))
+
+
+@pytest.mark.parametrize("head", [SplineQuantiles(32, 16, (64,)), PlainQuantiles(32, (64,))])
+def test_quantile_regression_recovers_the_return_distribution_of_a_toy_chain(head):
+    """s0 -> s1 -> end: c(s0) ~ U(0, 1), c(s1) ~ Bernoulli(0.3), gamma 0.9, so
+    Z(s1) = Bernoulli(0.3) and Z(s0) = U(0, 1) + 0.9 Bernoulli(0.3). The returns are below 1, so the
+    Huber threshold kappa must be small: with kappa = 1 the loss is quadratic everywhere here and
+    regresses expectiles, not quantiles (observed: a smooth ramp instead of the Bernoulli step)."""
+    gamma, batch = 0.9, 256
+    one_hot = jnp.eye(2)
+    params = head.init(jax.random.key(0), one_hot)
+    optimizer = optax.adam(3e-3)
+    opt_state = optimizer.init(params)
+
+    def loss_fn(params, key):
+        uniform_key, bernoulli_key = jax.random.split(key)
+        state = jnp.arange(batch) % 2
+        cost = jnp.where(
+            state == 0, jax.random.uniform(uniform_key, (batch,)), jax.random.bernoulli(bernoulli_key, 0.3, (batch,))
+        )
+        next_quantiles = head.apply(params, one_hot[jnp.ones_like(state)])
+        targets = bellman_targets(cost, next_quantiles, (state == 1).astype(jnp.float32), gamma)
+        return quantile_huber_loss(head.apply(params, one_hot[state]), targets, kappa=0.02)
+
+    @jax.jit
+    def update(carry, key):
+        params, opt_state = carry
+        grads = jax.grad(loss_fn)(params, key)
+        updates, opt_state = optimizer.update(grads, opt_state)
+        return (optax.apply_updates(params, updates), opt_state), None
+
+    (params, _), _ = jax.lax.scan(update, (params, opt_state), jax.random.split(jax.random.key(1), 3000))
+    predicted = np.asarray(head.apply(params, one_hot))
+    samples = np.random.default_rng(0).uniform(size=200_000) + 0.9 * (
+        np.random.default_rng(1).uniform(size=200_000) < 0.3
+    )
+    true_s0 = np.quantile(samples, np.asarray(risk.quantile_levels(32)))
+    true_s1 = (np.asarray(risk.quantile_levels(32)) > 0.7).astype(float)
+    assert np.mean(np.abs(predicted[0] - true_s0)) < 0.05  # 1-Wasserstein between the quantile atoms
+    assert np.mean(np.abs(predicted[1] - true_s1)) < 0.05
+    assert float(risk.cvar(jnp.asarray(predicted[0]), 0.25)) == pytest.approx(
+        float(risk.cvar(jnp.asarray(true_s0), 0.25)), abs=0.05
+    )
+
+
+def test_projected_ascent_moves_the_multiplier_towards_feasibility():
+    up = lagrangian.projected_ascent(jnp.array(1.0), jnp.array(0.3), 0.1, 0.5, 10.0)
+    down = lagrangian.projected_ascent(jnp.array(1.0), jnp.array(0.0), 0.1, 0.5, 10.0)
+    floor = lagrangian.projected_ascent(jnp.array(0.01), jnp.array(0.0), 0.1, 0.5, 10.0)
+    assert float(up) == pytest.approx(1.1) and float(down) == pytest.approx(0.95) and float(floor) == 0.0
+
+
+def test_pid_lagrangian_rises_while_violated_and_falls_to_zero_once_satisfied():
+    state = lagrangian.pid_init(0.0)
+    multipliers = []
+    for cost in [0.5] * 5 + [0.0] * 30:
+        state, multiplier = lagrangian.pid_update(state, jnp.array(cost), 0.1, kp=0.1, ki=0.05, kd=0.01)
+        multipliers.append(float(multiplier))
+    assert all(later > earlier for earlier, later in zip(multipliers[:4], multipliers[1:5]))  # violated: rises
+    assert multipliers[5] < multipliers[4]  # satisfied: falls
+    assert multipliers[-1] == 0.0 and min(multipliers) >= 0.0
