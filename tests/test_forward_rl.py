@@ -1,5 +1,6 @@
 """Pieces of the continuous forward solvers against hand computations and closed forms: GAE with
-truncation, the risk measures, the quantile heads, quantile regression, the Lagrange updates."""
+truncation, the risk measures, the quantile heads, quantile regression, the Lagrange updates, the
+observation statistics and the Gaussian policy."""
 
 from __future__ import annotations
 
@@ -9,8 +10,9 @@ import numpy as np
 import optax
 import pytest
 
-from uaicrl_jax import lagrangian, risk
+from uaicrl_jax import lagrangian, risk, running_stats
 from uaicrl_jax.gae import gae
+from uaicrl_jax.networks import GaussianPolicy, gaussian_entropy, gaussian_log_prob
 from uaicrl_jax.quantile_critic import (
     PlainQuantiles,
     SplineQuantiles,
@@ -128,3 +130,31 @@ def test_pid_lagrangian_rises_while_violated_and_falls_to_zero_once_satisfied():
     assert all(later > earlier for earlier, later in zip(multipliers[:4], multipliers[1:5]))  # violated: rises
     assert multipliers[5] < multipliers[4]  # satisfied: falls
     assert multipliers[-1] == 0.0 and min(multipliers) >= 0.0
+
+
+def test_running_stats_merge_batches_into_the_moments_of_their_union():
+    data = jax.random.normal(jax.random.key(0), (3, 500, 4)) * jnp.array([1.0, 2.0, 0.5, 3.0]) + 5.0
+    stats = running_stats.init_stats(4)
+    for batch in data:
+        stats = running_stats.update_stats(stats, batch)
+    flat = data.reshape(-1, 4)
+    np.testing.assert_allclose(stats.mean, flat.mean(0), rtol=1e-4)
+    np.testing.assert_allclose(stats.var, flat.var(0), rtol=1e-3)
+    normalized = running_stats.normalize(stats, flat)
+    np.testing.assert_allclose(normalized.mean(0), 0.0, atol=1e-3)
+    np.testing.assert_allclose(normalized.std(0), 1.0, rtol=1e-3)
+
+
+def test_gaussian_policy_log_prob_and_entropy_match_the_closed_forms():
+    policy = GaussianPolicy((16,), 3)
+    obs = jnp.ones((5, 4))
+    params = policy.init(jax.random.key(0), obs)
+    mean, log_std = policy.apply(params, obs)
+    assert mean.shape == (5, 3) and log_std.shape == (3,) and float(jnp.max(jnp.abs(mean))) < 0.1
+    action = jnp.array([0.3, -1.0, 2.0])
+    log_std = jnp.array([0.0, -0.5, 0.7])
+    expected = jax.scipy.stats.norm.logpdf(action, 0.1, jnp.exp(log_std)).sum()
+    assert float(gaussian_log_prob(jnp.full(3, 0.1), log_std, action)) == pytest.approx(float(expected), rel=1e-6)
+    samples = 0.1 + jnp.exp(log_std) * jax.random.normal(jax.random.key(1), (200_000, 3))
+    monte_carlo_entropy = -float(jnp.mean(gaussian_log_prob(jnp.full(3, 0.1), log_std, samples)))
+    assert float(gaussian_entropy(log_std)) == pytest.approx(monte_carlo_entropy, rel=1e-2)

@@ -6,6 +6,7 @@ from typing import Sequence
 
 import flax.linen as nn
 import jax
+import jax.numpy as jnp
 
 
 class MLP(nn.Module):
@@ -38,3 +39,34 @@ class DropoutMLP(nn.Module):
             x = nn.relu(nn.Dense(width)(x))
             x = nn.Dropout(self.rate, broadcast_dims=tuple(range(x.ndim - 1)))(x, deterministic=deterministic)
         return nn.Dense(self.out)(x)
+
+
+class GaussianPolicy(nn.Module):
+    """obs (..., D) -> (mean (..., A), log_std (A,)): a diagonal Gaussian with a state-independent std.
+
+    As the authors' PPO-Lag (SB3): ReLU hidden layers with orthogonal sqrt(2) init, the mean head
+    at gain 0.01, log_std initialised to 0. Sampled actions are left unsquashed; the environment
+    clips them to its bounds (so the log-probability is that of the unclipped sample)."""
+
+    hidden: Sequence[int]
+    action_size: int
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        x = obs
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width, kernel_init=nn.initializers.orthogonal(2**0.5))(x))
+        mean = nn.Dense(self.action_size, kernel_init=nn.initializers.orthogonal(0.01))(x)
+        log_std = self.param("log_std", nn.initializers.zeros, (self.action_size,))
+        return mean, log_std
+
+
+def gaussian_log_prob(mean: jax.Array, log_std: jax.Array, action: jax.Array) -> jax.Array:
+    """(...,) log N(action; mean, diag(exp(log_std)^2)), summed over the last axis."""
+    z = (action - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z**2 - log_std - 0.5 * jnp.log(2.0 * jnp.pi), axis=-1)
+
+
+def gaussian_entropy(log_std: jax.Array) -> jax.Array:
+    """() entropy of the diagonal Gaussian: sum(log_std + 0.5 log(2 pi e))."""
+    return jnp.sum(log_std + 0.5 * jnp.log(2.0 * jnp.pi * jnp.e))
