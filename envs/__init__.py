@@ -7,6 +7,7 @@ from typing import Any, Callable
 
 from envs.core import State
 from envs.gridworld import GridMap, Gridworld, MapError, make_gridworld, parse_map
+from envs.point_wall import PointWall
 
 # XLA:CPU's concurrency-optimised scheduler deadlocks (0 % CPU, forever) on the MJX step of
 # ~1000 batched HalfCheetahs on a 2-core machine (jax 0.10.2); the plain scheduler runs it. The
@@ -31,7 +32,7 @@ def _make_mujoco(name: str) -> Callable[..., Any]:
     return make_task
 
 
-_REGISTRY: dict[str, Callable[..., Any]] = {"gridworld": make_gridworld} | {
+_REGISTRY: dict[str, Callable[..., Any]] = {"gridworld": make_gridworld, "point-wall": PointWall} | {
     name: _make_mujoco(name) for name in MUJOCO_TASKS
 }
 

@@ -1,0 +1,258 @@
+"""PPO-Lagrangian and DLPO (paper Section 3, Algorithm 2) as one compiled update, seeds vmappable.
+
+One `update(state) -> (state, metrics)`: roll `rollout_steps` steps of `num_envs` environments with
+auto-reset, fit the observation statistics, compute truncation-aware GAE of the reward and of the
+cost, run `epochs` x `minibatches` clipped-surrogate steps on A_r - nu A_c (standardised per
+minibatch), then move the multiplier nu on the rollout's mean per-step cost against the budget.
+
+The cost critic is a scalar value (PPO-Lag; regressed on the cost GAE returns) or N quantiles of
+the cost return Z(s) (DLPO; spline or plain head, regressed by quantile-Huber on the one-step
+distributional Bellman targets), whose risk rho(Z(s)) (expectation, CVaR, VaR, Wang, EVaR) is the
+baseline of the cost GAE, as in Alg. 2. The cost is the env's true cost, or any `cost_fn(obs,
+action, next_obs)` (the learned cost of the ICRL loop), computed inside the rollout.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from uaicrl_jax import lagrangian, running_stats
+from uaicrl_jax.gae import gae
+from uaicrl_jax.networks import MLP, GaussianPolicy, gaussian_entropy, gaussian_log_prob
+from uaicrl_jax.quantile_critic import PlainQuantiles, SplineQuantiles, bellman_targets, quantile_huber_loss
+from uaicrl_jax.risk import risk
+
+COST_CRITICS = ("scalar", "spline", "plain")
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    num_envs: int = 16
+    rollout_steps: int = 128
+    epochs: int = 10
+    minibatches: int = 4
+    policy_hidden: tuple[int, ...] = (64, 64)  # authors' PPO-Lag
+    critic_hidden: tuple[int, ...] = (64, 64)
+    cost_critic_hidden: tuple[int, ...] = (256, 256)
+    cost_critic: str = "scalar"  # scalar (PPO-Lag) | spline | plain (DLPO)
+    num_quantiles: int = 64
+    risk_measure: str = "expectation"
+    risk_level: float = 1.0
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    cost_gamma: float = 0.99
+    cost_gae_lambda: float = 0.95
+    clip: float = 0.2
+    entropy_coef: float = 0.0
+    value_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_kl: float = 0.02  # epochs stop once an epoch's mean approximate KL exceeds 1.5x this
+    budget: float = 0.0  # per-step cost budget epsilon (authors: 0)
+    multiplier_rule: str = "ascent"  # ascent | pid
+    multiplier_init: float = 1.0
+    multiplier_lr: float = 0.1
+    multiplier_max: float = 100.0
+    pid_gains: tuple[float, float, float] = (0.1, 0.01, 0.01)  # kp, ki, kd
+
+
+class Params(NamedTuple):
+    policy: Any
+    reward_critic: Any
+    cost_critic: Any
+
+
+class TrainState(NamedTuple):
+    params: Params
+    opt_state: Any
+    env_state: Any
+    obs_stats: running_stats.RunningStats
+    multiplier: jax.Array
+    pid: lagrangian.PIDState
+    key: jax.Array
+
+
+class Batch(NamedTuple):
+    obs: jax.Array
+    action: jax.Array
+    log_prob: jax.Array
+    reward: jax.Array
+    cost: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    next_obs: jax.Array
+
+
+def cost_critic_module(config: PPOConfig):
+    if config.cost_critic == "spline":
+        return SplineQuantiles(config.num_quantiles, config.num_quantiles, config.cost_critic_hidden)
+    if config.cost_critic == "plain":
+        return PlainQuantiles(config.num_quantiles, config.cost_critic_hidden)
+    if config.cost_critic == "scalar":
+        return MLP(config.cost_critic_hidden, 1)
+    raise ValueError(f"cost_critic={config.cost_critic!r} is not one of {', '.join(COST_CRITICS)}")
+
+
+def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
+    """(init(key) -> TrainState, update(TrainState) -> (TrainState, metrics)) for `env`."""
+    policy = GaussianPolicy(config.policy_hidden, env.action_size)
+    reward_critic = MLP(config.critic_hidden, 1)
+    cost_critic = cost_critic_module(config)
+    distributional = config.cost_critic != "scalar"
+    optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.learning_rate, eps=1e-5))
+    batch_size = config.num_envs * config.rollout_steps
+    if batch_size % config.minibatches:
+        raise ValueError(
+            f"num_envs x rollout_steps = {batch_size} is not divisible by minibatches={config.minibatches}"
+        )
+
+    def cost_value(params, obs):
+        """(..., ) rho(Z(s)) for DLPO, V_c(s) for PPO-Lag; and the quantiles (or None)."""
+        out = cost_critic.apply(params, obs)
+        if distributional:
+            return risk(out, config.risk_measure, config.risk_level), out
+        return out[..., 0], None
+
+    def init(key: jax.Array) -> TrainState:
+        keys = jax.random.split(key, 5)
+        obs = jnp.zeros((1, env.observation_size))
+        params = Params(policy.init(keys[0], obs), reward_critic.init(keys[1], obs), cost_critic.init(keys[2], obs))
+        env_state = jax.vmap(env.reset)(jax.random.split(keys[3], config.num_envs))
+        return TrainState(
+            params=params,
+            opt_state=optimizer.init(params),
+            env_state=env_state,
+            obs_stats=running_stats.init_stats(env.observation_size),
+            multiplier=jnp.asarray(config.multiplier_init, jnp.float32),
+            pid=lagrangian.pid_init(config.multiplier_init),
+            key=keys[4],
+        )
+
+    def env_step(carry, step_key):
+        env_state, params, obs_stats = carry
+        action_key, reset_key = jax.random.split(step_key)
+        mean, log_std = policy.apply(params.policy, running_stats.normalize(obs_stats, env_state.obs))
+        action = mean + jnp.exp(log_std) * jax.random.normal(action_key, mean.shape)
+        log_prob = gaussian_log_prob(mean, log_std, action)
+        next_state = jax.vmap(env.step)(env_state, action)
+        cost = next_state.info["cost"] if cost_fn is None else cost_fn(env_state.obs, action, next_state.obs)
+        truncated = next_state.info["truncation"]
+        terminated = next_state.done * (1.0 - truncated)
+        fresh = jax.vmap(env.reset)(jax.random.split(reset_key, config.num_envs))
+        ended = next_state.done > 0.5
+        restarted = jax.tree.map(
+            lambda new, old: jnp.where(ended.reshape(ended.shape + (1,) * (old.ndim - 1)), new, old), fresh, next_state
+        )
+        batch = Batch(env_state.obs, action, log_prob, next_state.reward, cost, terminated, truncated, next_state.obs)
+        return (restarted, params, obs_stats), (batch, next_state.info["cost"])
+
+    def losses(params, minibatch, advantages, reward_returns, cost_returns, multiplier):
+        obs, next_obs = minibatch.obs, minibatch.next_obs
+        mean, log_std = policy.apply(params.policy, obs)
+        log_prob = gaussian_log_prob(mean, log_std, minibatch.action)
+        ratio = jnp.exp(log_prob - minibatch.log_prob)
+        combined = advantages[0] - multiplier * advantages[1]
+        combined = (combined - combined.mean()) / (combined.std() + 1e-8)
+        surrogate = jnp.minimum(ratio * combined, jnp.clip(ratio, 1 - config.clip, 1 + config.clip) * combined)
+        policy_loss = -surrogate.mean() - config.entropy_coef * gaussian_entropy(log_std)
+        reward_loss = jnp.mean((reward_critic.apply(params.reward_critic, obs)[..., 0] - reward_returns) ** 2)
+        if distributional:
+            quantiles = cost_critic.apply(params.cost_critic, obs)
+            next_quantiles = cost_critic.apply(params.cost_critic, next_obs)
+            targets = bellman_targets(minibatch.cost, next_quantiles, minibatch.terminated, config.cost_gamma)
+            cost_loss = quantile_huber_loss(quantiles, targets)
+        else:
+            cost_loss = jnp.mean((cost_critic.apply(params.cost_critic, obs)[..., 0] - cost_returns) ** 2)
+        total = policy_loss + config.value_coef * (reward_loss + cost_loss)
+        approx_kl = jnp.mean(minibatch.log_prob - log_prob)
+        return total, {"policy_loss": policy_loss, "reward_critic_loss": reward_loss, "cost_critic_loss": cost_loss,
+                       "approx_kl": approx_kl}  # fmt: skip
+
+    def update(state: TrainState) -> tuple[TrainState, dict]:
+        key, rollout_key, shuffle_key = jax.random.split(state.key, 3)
+        (env_state, _, _), (batch, true_cost) = jax.lax.scan(
+            env_step,
+            (state.env_state, state.params, state.obs_stats),
+            jax.random.split(rollout_key, config.rollout_steps),
+        )  # batch fields: (T, E, ...)
+        obs_stats = running_stats.update_stats(state.obs_stats, batch.obs)
+        norm = lambda obs: running_stats.normalize(obs_stats, obs)  # noqa: E731
+        batch = batch._replace(obs=norm(batch.obs), next_obs=norm(batch.next_obs))
+        params = state.params
+        reward_values = reward_critic.apply(params.reward_critic, batch.obs)[..., 0]
+        reward_next = reward_critic.apply(params.reward_critic, batch.next_obs)[..., 0]
+        cost_values, _ = cost_value(params.cost_critic, batch.obs)
+        cost_next, _ = cost_value(params.cost_critic, batch.next_obs)
+        reward_adv, reward_returns = gae(
+            batch.reward, reward_values, reward_next, batch.terminated, batch.truncated, config.gamma, config.gae_lambda
+        )
+        cost_adv, cost_returns = gae(
+            batch.cost, cost_values, cost_next, batch.terminated, batch.truncated, config.cost_gamma,
+            config.cost_gae_lambda,
+        )  # fmt: skip
+        flat = jax.tree.map(
+            lambda x: x.reshape((batch_size,) + x.shape[2:]),
+            (batch, reward_adv, cost_adv, reward_returns, cost_returns),
+        )
+
+        def epoch(carry, epoch_key):
+            params, opt_state, stopped = carry
+            order = jax.random.permutation(epoch_key, batch_size)
+            shuffled = jax.tree.map(lambda x: x[order].reshape((config.minibatches, -1) + x.shape[1:]), flat)
+
+            def minibatch_step(carry, mb):
+                params, opt_state = carry
+                minibatch, adv_r, adv_c, ret_r, ret_c = mb
+                grads, info = jax.grad(losses, has_aux=True)(
+                    params, minibatch, (adv_r, adv_c), ret_r, ret_c, state.multiplier
+                )
+                updates, new_opt_state = optimizer.update(grads, opt_state, params)
+                new_params = optax.apply_updates(params, updates)
+                keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(stopped, o, n), new, old)  # noqa: E731
+                return (keep(new_params, params), keep(new_opt_state, opt_state)), info
+
+            (params, opt_state), info = jax.lax.scan(minibatch_step, (params, opt_state), shuffled)
+            stopped = stopped | (jnp.mean(info["approx_kl"]) > 1.5 * config.target_kl)
+            return (params, opt_state, stopped), jax.tree.map(jnp.mean, info)
+
+        (params, opt_state, _), info = jax.lax.scan(
+            epoch, (params, state.opt_state, jnp.array(False)), jax.random.split(shuffle_key, config.epochs)
+        )
+        mean_cost = jnp.mean(batch.cost)
+        if config.multiplier_rule == "pid":
+            kp, ki, kd = config.pid_gains
+            pid, multiplier = lagrangian.pid_update(
+                state.pid, mean_cost, config.budget, kp, ki, kd, config.multiplier_max
+            )
+        else:
+            pid = state.pid
+            multiplier = lagrangian.projected_ascent(
+                state.multiplier, mean_cost, config.budget, config.multiplier_lr, config.multiplier_max
+            )
+        metrics = jax.tree.map(lambda x: x[-1], info) | {
+            "reward_per_step": jnp.mean(batch.reward),
+            "true_cost_per_step": jnp.mean(true_cost),
+            "cost_per_step": mean_cost,
+            "multiplier": multiplier,
+        }
+        new_state = TrainState(params, opt_state, env_state, obs_stats, multiplier, pid, key)
+        return new_state, metrics
+
+    return init, update
+
+
+def act_deterministic(env, config: PPOConfig, state: TrainState):
+    """An action function (key, env state) -> the policy mean, for evaluation rollouts."""
+    policy = GaussianPolicy(config.policy_hidden, env.action_size)
+
+    def act(key, env_state):
+        del key
+        mean, _ = policy.apply(state.params.policy, running_stats.normalize(state.obs_stats, env_state.obs))
+        return mean
+
+    return act
