@@ -281,5 +281,13 @@ def make_mujoco_task(
     return MujocoTask(name, float(noise_std), noise_mode, physics, observation, horizon)
 
 
-# Decided by the measured deviation of fast from faithful (docs/benchmarks.md, physics modes).
-DEFAULT_PHYSICS = {name: "faithful" for name in TASKS}
+# Decided by the measured deviation of fast from faithful (docs/benchmarks.md, "Physics modes"):
+# fast where its one-step gap stays below the smallest noise of interest at the 99th percentile and
+# the random policy's returns agree; Ant's contacts move its returns by 13 %, so it stays faithful.
+DEFAULT_PHYSICS = {
+    "blocked-halfcheetah": "fast",
+    "blocked-ant": "faithful",
+    "blocked-walker": "fast",
+    "blocked-swimmer": "fast",  # no contacts: both modes give the same numbers
+    "biased-pendulum": "fast",  # only joint limits: the same numbers
+}

@@ -190,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=64)
     parser.add_argument("--fast-vs-faithful", action="store_true")
     parser.add_argument("--replay", metavar="DIR", help="replay the published demonstrations in DIR")
+    parser.add_argument("--physics", default="faithful", help="physics mode of --replay (default: faithful)")
     parser.add_argument("--json", default=None, help="write the results to this file")
     args = parser.parse_args(argv)
     import envs
@@ -198,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     if args.replay:
         for name in tasks:
-            env = envs.make(name, noise_std=0.0, observation="benchmark")
+            env = envs.make(name, noise_std=0.0, physics=args.physics, observation="benchmark")
             results.append(replay_reference(env, str(Path(args.replay) / REFERENCE_FILES[name])))
             print(json.dumps(results[-1]), flush=True)
     elif args.fast_vs_faithful:

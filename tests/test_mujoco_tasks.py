@@ -39,7 +39,7 @@ class CompiledTask:
 
     def __init__(self, name: str):
         self.name = name
-        self.env = envs.make(name, noise_std=0.1, observation="benchmark")
+        self.env = envs.make(name, noise_std=0.1, physics="faithful", observation="benchmark")
         self.record = np.load(REFERENCE_DIR / REFERENCE_FILES[name])
         self.batch_step = jax.jit(jax.vmap(self.env.step_with_noise, in_axes=(0, 0, None)))
 
