@@ -13,7 +13,7 @@ FAST = ["--seeds", "1", "--iterations", "1", "--set", "loop.eval_episodes=5", "-
     [
         (["train", "--method", "bogus"], "method 'bogus' is not one of pi, pi-lag, dlpo, gacl, bc2l, icrl, vicrl,"),
         (["train", "--method", "dlpo", "--risk", "cvar", "--risk-level", "1.5"], "risk level 1.5 is outside (0, 1]"),
-        (["train", "--risk", "wang"], "risk measure 'wang' is not one of"),
+        (["train", "--risk", "entropic"], "risk measure 'entropic' is not one of"),
         (["train", "--random-rate", "-0.1"], "random rate -0.1 is outside [0, 1]"),
         (["train", "--setting", "7"], "setting=7 is not one of the paper's Gridworld settings"),
         (["train", "--seeds", "0"], "--seeds 0 must be at least 1"),

@@ -112,11 +112,9 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         )
 
     def cost_value(params, obs):
-        """(..., ) rho(Z(s)) for DLPO, V_c(s) for PPO-Lag; and the quantiles (or None)."""
+        """(...,) the cost GAE's baseline: rho(Z(s)) for DLPO, V_c(s) for PPO-Lag."""
         out = cost_critic.apply(params, obs)
-        if distributional:
-            return risk(out, config.risk_measure, config.risk_level), out
-        return out[..., 0], None
+        return risk(out, config.risk_measure, config.risk_level) if distributional else out[..., 0]
 
     def init(key: jax.Array) -> TrainState:
         keys = jax.random.split(key, 5)
@@ -186,8 +184,8 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         params = state.params
         reward_values = reward_critic.apply(params.reward_critic, batch.obs)[..., 0]
         reward_next = reward_critic.apply(params.reward_critic, batch.next_obs)[..., 0]
-        cost_values, _ = cost_value(params.cost_critic, batch.obs)
-        cost_next, _ = cost_value(params.cost_critic, batch.next_obs)
+        cost_values = cost_value(params.cost_critic, batch.obs)
+        cost_next = cost_value(params.cost_critic, batch.next_obs)
         reward_adv, reward_returns = gae(
             batch.reward, reward_values, reward_next, batch.terminated, batch.truncated, config.gamma, config.gae_lambda
         )
