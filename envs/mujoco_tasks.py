@@ -33,7 +33,7 @@ with contextlib.redirect_stdout(io.StringIO()):  # mjx prints a notice when the 
     from mujoco import mjx
 
 from envs.core import State
-from envs.mujoco_models import MODEL_FILES, PHYSICS_MODES, load_model
+from envs.mujoco_models import MODEL_FILES, load_model
 from envs.transition_noise import NOISE_MODES, add_noise, draw
 
 ANT_CONTACT_DIMS = 84  # clipped cfrc_ext of 14 bodies x 6 in gym's Ant-v3: always 0 in the benchmark
@@ -135,6 +135,11 @@ TASKS = {
         100, pendulum_reward, pendulum_terminated, -0.015, False, ("uniform", 0.01), ("uniform", 0.01), "uniform"
     ),
 }
+
+
+def uniform_actions(key: jax.Array, low: np.ndarray, high: np.ndarray, batch_shape: tuple[int, ...] = ()) -> jax.Array:
+    """(*batch_shape, nu) actions drawn uniformly within the bounds [low, high]."""
+    return jax.random.uniform(key, (*batch_shape, len(low)), minval=low, maxval=high)
 
 
 def true_cost(obs: jax.Array, wall: float, wall_in_front: bool) -> jax.Array:
@@ -270,9 +275,7 @@ def make_mujoco_task(
         )
     if noise_mode not in NOISE_MODES:
         raise ValueError(f"noise_mode={noise_mode!r} is not one of {', '.join(NOISE_MODES)}")
-    physics = DEFAULT_PHYSICS[name] if physics is None else physics
-    if physics not in PHYSICS_MODES:
-        raise ValueError(f"physics={physics!r} is not one of {', '.join(PHYSICS_MODES)}")
+    physics = DEFAULT_PHYSICS[name] if physics is None else physics  # load_model checks the mode
     if observation not in OBSERVATIONS:
         raise ValueError(f"observation={observation!r} is not one of {', '.join(OBSERVATIONS)}")
     horizon = TASKS[name].horizon if horizon is None else int(horizon)

@@ -26,12 +26,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from envs.mujoco_tasks import uniform_actions
+
 FREE_RUN_TOLERANCE = 1e-3
-
-
-def random_actions(env, key: jax.Array, steps: int) -> np.ndarray:
-    """(steps, nu) uniform in the action bounds."""
-    return np.asarray(jax.random.uniform(key, (steps, env.action_size), minval=env.action_low, maxval=env.action_high))
 
 
 def c_step(env, data: mujoco.MjData, action: np.ndarray) -> None:
@@ -40,15 +37,17 @@ def c_step(env, data: mujoco.MjData, action: np.ndarray) -> None:
     mujoco.mj_step(env.mj_model, data, nstep=env.frame_skip)
 
 
+def with_data(state, **fields: jax.Array):
+    """`state` (single or batched) with these fields of its mjx.Data replaced."""
+    data = state.pipeline_state["data"].replace(**fields)
+    return state.replace(pipeline_state=state.pipeline_state | {"data": data})
+
+
 def with_c_state(state, data: mujoco.MjData):
     """Our env state with a copy of the physics state of C MuJoCo's `data` (which mj_step changes in place)."""
-    mjx_data = state.pipeline_state["data"]
-    dtype = mjx_data.qpos.dtype
-    mjx_data = mjx_data.replace(
-        qpos=jnp.array(data.qpos.copy(), dtype), qvel=jnp.array(data.qvel.copy(), dtype),
-        qacc_warmstart=jnp.array(data.qacc_warmstart.copy(), dtype),
-    )  # fmt: skip
-    return state.replace(pipeline_state=state.pipeline_state | {"data": mjx_data})
+    dtype = state.pipeline_state["data"].qpos.dtype
+    qpos, qvel, warmstart = (jnp.array(x.copy(), dtype) for x in (data.qpos, data.qvel, data.qacc_warmstart))
+    return with_data(state, qpos=qpos, qvel=qvel, qacc_warmstart=warmstart)
 
 
 def compare_with_mujoco(env, steps: int, seed: int = 0) -> dict:
@@ -56,7 +55,7 @@ def compare_with_mujoco(env, steps: int, seed: int = 0) -> dict:
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     reset_key, action_key = jax.random.split(jax.random.key(seed))
     start = reset(reset_key)
-    actions = random_actions(env, action_key, steps)
+    actions = np.asarray(uniform_actions(action_key, env.action_low, env.action_high, (steps,)))
     c_data = mujoco.MjData(env.mj_model)
     c_data.qpos[:] = np.asarray(start.pipeline_state["data"].qpos)
     c_data.qvel[:] = np.asarray(start.pipeline_state["data"].qvel)
@@ -100,12 +99,9 @@ def states_at(env, observations: np.ndarray):
     """A batch of env states (B,) whose physics state is given by observations (B, obs_size)."""
     nq, nv = env.mj_model.nq, env.mj_model.nv
     states = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), len(observations)))
-    data = states.pipeline_state["data"]
-    dtype = data.qpos.dtype
-    data = data.replace(
-        qpos=jnp.asarray(observations[:, :nq], dtype), qvel=jnp.asarray(observations[:, nq : nq + nv], dtype)
-    )
-    return states.replace(pipeline_state=states.pipeline_state | {"data": data}, obs=jnp.asarray(observations, dtype))
+    dtype = states.obs.dtype
+    qpos, qvel = jnp.asarray(observations[:, :nq], dtype), jnp.asarray(observations[:, nq : nq + nv], dtype)
+    return with_data(states, qpos=qpos, qvel=qvel).replace(obs=jnp.asarray(observations, dtype))
 
 
 def replay_reference(env, path: str, batch_step=None) -> dict:
@@ -138,7 +134,7 @@ def episode_returns(env, key: jax.Array, num_episodes: int) -> np.ndarray:
     from uaicrl_jax.rollout import rollout_episodes
 
     def act(action_key, state):
-        return jax.random.uniform(action_key, (env.action_size,), minval=env.action_low, maxval=env.action_high)
+        return uniform_actions(action_key, env.action_low, env.action_high)
 
     transitions = jax.jit(rollout_episodes, static_argnums=(0, 1, 3, 4))(env, act, key, num_episodes, env.horizon)
     return np.asarray(jnp.sum(transitions.reward, axis=1))
@@ -150,19 +146,15 @@ def fast_vs_faithful(name: str, num_episodes: int, steps: int, seed: int = 0) ->
 
     faithful = envs.make(name, noise_std=0.0, physics="faithful")
     fast = envs.make(name, noise_std=0.0, physics="fast")
-    batch_step = jax.jit(jax.vmap(faithful.step)), jax.jit(jax.vmap(fast.step))
+    faithful_step, fast_step = jax.jit(jax.vmap(faithful.step)), jax.jit(jax.vmap(fast.step))
     reset_key, action_key, return_key = jax.random.split(jax.random.key(seed), 3)
     state = jax.vmap(faithful.reset)(jax.random.split(reset_key, num_episodes))
     keys = jax.random.split(action_key, steps)
     deviations = []
     for t in range(steps):
-        actions = (
-            jax.vmap(lambda k: jax.random.uniform(k, (faithful.action_size,), minval=-1.0, maxval=1.0))(
-                jax.random.split(keys[t], num_episodes)
-            )
-            * faithful.action_high
-        )
-        next_faithful, next_fast = batch_step[0](state, actions), batch_step[1](state, actions)
+        env_keys = jax.random.split(keys[t], num_episodes)
+        actions = jax.vmap(lambda k: uniform_actions(k, faithful.action_low, faithful.action_high))(env_keys)
+        next_faithful, next_fast = faithful_step(state, actions), fast_step(state, actions)
         deviations.append(np.asarray(jnp.max(jnp.abs(next_faithful.obs - next_fast.obs), axis=1)))
         state = next_faithful
     deviations = np.concatenate(deviations)  # per environment and step: the largest |obs gap|

@@ -8,7 +8,6 @@ the same process with the same program (`--compare-brax`), as the number to beat
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import time
 from typing import Any
@@ -17,16 +16,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from envs.mujoco_tasks import uniform_actions
+from uaicrl_jax.runner.train import package_versions
 
-def versions() -> dict[str, str]:
-    """Versions of the packages a benchmark depends on."""
-    found = {}
-    for package in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax"):
-        try:
-            found[package] = importlib.metadata.version(package)
-        except importlib.metadata.PackageNotFoundError:
-            found[package] = "not installed"
-    return found
+BENCH_PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax")
 
 
 def device_description() -> dict[str, Any]:
@@ -42,7 +35,7 @@ def random_rollout(env, low: np.ndarray, high: np.ndarray, num_envs: int, seeds:
         state = jax.vmap(env.reset)(jax.random.split(reset_key, num_envs))
 
         def body(state, step_key):
-            action = jax.random.uniform(step_key, (num_envs, len(low)), minval=low, maxval=high)
+            action = uniform_actions(step_key, low, high, (num_envs,))
             return jax.vmap(env.step)(state, action), None
 
         state, _ = jax.lax.scan(body, state, jax.random.split(action_key, steps))
@@ -111,7 +104,7 @@ def bench_env(
         "steps": steps,
         **time_rollout(env, low, high, num_envs, seeds, steps, repeats),
         "device": device_description(),
-        "versions": versions(),
+        "versions": package_versions(BENCH_PACKAGES),
     }
     if compare_brax:
         brax_env, brax_low, brax_high = brax_halfcheetah()

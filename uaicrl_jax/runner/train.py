@@ -94,13 +94,20 @@ def prepare_directory(out: Path, config: TrainConfig) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
-def versions() -> dict[str, str]:
-    found = {"uaicrl-jax": __version__, "python": platform.python_version()}
-    for name in ("jax", "jaxlib", "flax", "optax", "orbax-checkpoint", "numpy"):
+def package_versions(names: tuple[str, ...]) -> dict[str, str]:
+    """Installed version of each named distribution ("not installed" if absent)."""
+    found = {}
+    for name in names:
         try:
             found[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             found[name] = "not installed"
+    return found
+
+
+def versions() -> dict[str, str]:
+    found = {"uaicrl-jax": __version__, "python": platform.python_version()}
+    found |= package_versions(("jax", "jaxlib", "flax", "optax", "orbax-checkpoint", "numpy"))
     try:
         root = Path(__file__).resolve().parents[2]
         found["git"] = (
