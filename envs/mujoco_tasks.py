@@ -38,6 +38,7 @@ from envs.transition_noise import NOISE_MODES, add_noise, draw
 
 ANT_CONTACT_DIMS = 84  # clipped cfrc_ext of 14 bodies x 6 in gym's Ant-v3: always 0 in the benchmark
 OBSERVATIONS = ("state", "benchmark")
+PHYSICS_MATMUL_PRECISION = "highest"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,9 +225,12 @@ class MujocoTask:
         )
 
     def physics_step(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
-        """`frame_skip` MJX steps with the control held."""
+        """`frame_skip` MJX steps with the control held, in full float32 matmul precision (GPUs would
+        otherwise use TF32 in the constraint solver's linear algebra, which MuJoCo Playground found
+        to derail MJX training on Ampere and later cards)."""
         data = data.replace(ctrl=action)
-        return jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d), data)
+        with jax.default_matmul_precision(PHYSICS_MATMUL_PRECISION):
+            return jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d), data)
 
     def step(self, state: State, action: jax.Array) -> State:
         """One environment step with the task's transition noise; `done` stays 1 once an episode ended."""

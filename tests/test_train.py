@@ -121,8 +121,10 @@ def test_nan_stops_the_run_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
         return new_state, metrics
 
     monkeypatch.setattr(icrl.Program, "iteration", poisoned)
-    with pytest.raises(TrainingError, match=r"non-finite values in iterations 3-4: \['constraint/loss'\]") as error:
+    message = r"non-finite values in iterations 3-4: metrics \['constraint/loss'\]"
+    with pytest.raises(TrainingError, match=message) as error:
         train(tiny(tmp_path / "nan"), log=quiet)
     assert "last good checkpoint (iteration 2)" in str(error.value)
     assert sorted(p.name for p in (tmp_path / "nan" / "checkpoints").iterdir()) == ["2"]
     assert not (tmp_path / "nan" / "results.json").exists()
+    assert (tmp_path / "nan" / "nonfinite_chunk.csv").is_file()  # the failed chunk's metrics, to diagnose

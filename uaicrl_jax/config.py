@@ -203,8 +203,8 @@ def from_dict(cls: type, data: dict, where: str = "config") -> Any:
     return cls(**values)
 
 
-def override(config: TrainConfig, assignments: list[str]) -> TrainConfig:
-    """Apply `section.field=value` (or `field=value` for top-level fields) assignments."""
+def override(config: Any, assignments: list[str]) -> Any:
+    """Apply `section.field=value` (or `field=value` for top-level fields) assignments to a config."""
     data = to_dict(config)
     for assignment in assignments:
         if "=" not in assignment:
@@ -219,4 +219,4 @@ def override(config: TrainConfig, assignments: list[str]) -> TrainConfig:
         if field not in node:
             raise ConfigError(f"--set {assignment!r}: there is no field {field!r} in {'.'.join(sections) or 'config'}")
         node[field] = value
-    return from_dict(TrainConfig, data)
+    return from_dict(type(config), data)

@@ -45,11 +45,8 @@ def solve_expert_policy(env, solver: SolverConfig) -> jax.Array:
     return state.policy
 
 
-def generate(env, episodes: int, seed: int, solver: SolverConfig | None = None) -> tuple[dict, dict]:
-    """Sample `episodes` demonstrations; returns (arrays, metadata)."""
-    policy = solve_expert_policy(env, solver or SolverConfig())
-    act = rollout.tabular_action_fn(env, policy)
-    traj = jax.jit(lambda k: rollout.rollout_episodes(env, act, k, episodes, env.horizon))(jax.random.PRNGKey(seed))
+def episode_arrays(traj: rollout.Transition) -> tuple[dict, dict]:
+    """(E, T) episodes as the flat per-step arrays of an expert file, and their per-episode metrics."""
     traj = jax.tree.map(np.asarray, traj)
     valid = traj.valid > 0.5
     per_episode = {k: np.asarray(v) for k, v in metrics.per_episode(traj).items()}
@@ -62,19 +59,32 @@ def generate(env, episodes: int, seed: int, solver: SolverConfig | None = None) 
         "lengths": valid.sum(axis=1).astype(np.int64),
         "episode_returns": per_episode["reward"],
     }
-    meta = {
+    return arrays, per_episode
+
+
+def episode_meta(env, per_episode: dict, seed: int, solver: str) -> dict:
+    """What an expert file says about itself: env, options, count, returns, violation rate, maker."""
+    return {
         "env": env.name,
         "options": env.options(),
         "observation_size": env.observation_size,
-        "count": episodes,
+        "count": len(per_episode["reward"]),
         "seed": seed,
         "returns_mean": float(per_episode["reward"].mean()),
         "violation_rate": float(per_episode["violation_rate"].mean()),
         "feasible_reward": float(per_episode["feasible_reward"].mean()),
-        "solver": "pi-lag (greedy, true constraint)",
+        "solver": solver,
         "package_version": __version__,
     }
-    return arrays, meta
+
+
+def generate(env, episodes: int, seed: int, solver: SolverConfig | None = None) -> tuple[dict, dict]:
+    """Sample `episodes` demonstrations; returns (arrays, metadata)."""
+    policy = solve_expert_policy(env, solver or SolverConfig())
+    act = rollout.tabular_action_fn(env, policy)
+    traj = jax.jit(lambda k: rollout.rollout_episodes(env, act, k, episodes, env.horizon))(jax.random.PRNGKey(seed))
+    arrays, per_episode = episode_arrays(traj)
+    return arrays, episode_meta(env, per_episode, seed, "pi-lag (greedy, true constraint)")
 
 
 def save(path: str | Path, arrays: dict, meta: dict) -> Path:

@@ -1,9 +1,12 @@
 """PPO-Lagrangian and DLPO (paper Section 3, Algorithm 2) as one compiled update, seeds vmappable.
 
 One `update(state) -> (state, metrics)`: roll `rollout_steps` steps of `num_envs` environments with
-auto-reset, fit the observation statistics, compute truncation-aware GAE of the reward and of the
-cost, run `epochs` x `minibatches` clipped-surrogate steps on A_r - nu A_c (standardised per
-minibatch), then move the multiplier nu on the rollout's mean per-step cost against the budget.
+auto-reset, fit the observation statistics (and, with `normalize_returns`, scale reward and cost by
+the running std of their discounted returns, as the authors' VecNormalize), compute truncation-aware
+GAE of the reward and of the cost, run `epochs` x `minibatches` clipped-surrogate steps on
+A_r - nu A_c (standardised per minibatch), then move the multiplier nu on the rollout's mean
+per-step raw cost against the budget. The metrics also report the last finished training episode of every
+env (return, feasible return, true-cost violation): the paper's training curves at no extra rollout.
 
 The cost critic is a scalar value (PPO-Lag; regressed on the cost GAE returns) or N quantiles of
 the cost return Z(s) (DLPO; spline or plain head, regressed by quantile-Huber on the one-step
@@ -59,6 +62,7 @@ class PPOConfig:
     multiplier_lr: float = 0.1
     multiplier_max: float = 100.0
     pid_gains: tuple[float, float, float] = (0.1, 0.01, 0.01)  # kp, ki, kd
+    normalize_returns: bool = True  # reward and cost / running std of their discounted return (authors)
 
 
 class Params(NamedTuple):
@@ -67,11 +71,21 @@ class Params(NamedTuple):
     cost_critic: Any
 
 
+class Episodes(NamedTuple):
+    """Per env (E,): sums of the running training episode and those of the last finished one."""
+
+    running: jax.Array  # (E, 3) return, feasible return, violated so far
+    last: jax.Array  # (E, 3) the same for the last finished episode
+
+
 class TrainState(NamedTuple):
     params: Params
     opt_state: Any
     env_state: Any
     obs_stats: running_stats.RunningStats
+    return_trace: jax.Array  # (E, 2) running discounted reward and cost returns
+    return_stats: running_stats.RunningStats  # of return_trace, (2,)
+    episodes: Episodes
     multiplier: jax.Array
     pid: lagrangian.PIDState
     key: jax.Array
@@ -86,6 +100,24 @@ class Batch(NamedTuple):
     terminated: jax.Array
     truncated: jax.Array
     next_obs: jax.Array
+
+
+def scale_by_return_std(
+    trace: jax.Array, stats: running_stats.RunningStats, signals: jax.Array, done: jax.Array, gamma: float
+) -> tuple[jax.Array, running_stats.RunningStats, jax.Array]:
+    """Signals (T, E, K) divided by the running std of their discounted returns, clipped to +-10.
+
+    trace (E, K): each env's running discounted return G <- gamma G + x, reset after `done` (T, E);
+    stats: the running statistics of every G seen. Returns the new trace, stats and scaled signals."""
+
+    def step(running, inputs):
+        signal, ended = inputs
+        running = gamma * running + signal
+        return running * (1.0 - ended[:, None]), running
+
+    trace, traces = jax.lax.scan(step, trace, (signals, done))
+    stats = running_stats.update_stats(stats, traces)
+    return trace, stats, jnp.clip(signals / jnp.sqrt(stats.var + 1e-8), -10.0, 10.0)
 
 
 def cost_critic_module(config: PPOConfig):
@@ -126,13 +158,23 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
             opt_state=optimizer.init(params),
             env_state=env_state,
             obs_stats=running_stats.init_stats(env.observation_size),
+            return_trace=jnp.zeros((config.num_envs, 2)),
+            return_stats=running_stats.init_stats(2),
+            episodes=Episodes(jnp.zeros((config.num_envs, 3)), jnp.zeros((config.num_envs, 3))),
             multiplier=jnp.asarray(config.multiplier_init, jnp.float32),
             pid=lagrangian.pid_init(config.multiplier_init),
             key=keys[4],
         )
 
+    def track(episodes: Episodes, reward, true_cost, ended) -> Episodes:
+        violated = jnp.maximum(episodes.running[:, 2], (true_cost > 0).astype(jnp.float32))
+        step = jnp.stack([reward, reward * (1.0 - violated), jnp.zeros_like(reward)], -1)
+        running = (episodes.running + step).at[:, 2].set(violated)
+        last = jnp.where(ended[:, None], running, episodes.last)
+        return Episodes(jnp.where(ended[:, None], 0.0, running), last)
+
     def env_step(carry, step_key):
-        env_state, params, obs_stats = carry
+        env_state, params, obs_stats, episodes = carry
         action_key, reset_key = jax.random.split(step_key)
         mean, log_std = policy.apply(params.policy, running_stats.normalize(obs_stats, env_state.obs))
         action = mean + jnp.exp(log_std) * jax.random.normal(action_key, mean.shape)
@@ -147,7 +189,8 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
             lambda new, old: jnp.where(ended.reshape(ended.shape + (1,) * (old.ndim - 1)), new, old), fresh, next_state
         )
         batch = Batch(env_state.obs, action, log_prob, next_state.reward, cost, terminated, truncated, next_state.obs)
-        return (restarted, params, obs_stats), (batch, next_state.info["cost"])
+        episodes = track(episodes, next_state.reward, next_state.info["cost"], ended)
+        return (restarted, params, obs_stats, episodes), (batch, next_state.info["cost"], next_state.done)
 
     def losses(params, minibatch, advantages, reward_returns, cost_returns, multiplier):
         obs, next_obs = minibatch.obs, minibatch.next_obs
@@ -173,14 +216,22 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
 
     def update(state: TrainState) -> tuple[TrainState, dict]:
         key, rollout_key, shuffle_key = jax.random.split(state.key, 3)
-        (env_state, _, _), (batch, true_cost) = jax.lax.scan(
+        (env_state, _, _, episodes), (batch, true_cost, done) = jax.lax.scan(
             env_step,
-            (state.env_state, state.params, state.obs_stats),
+            (state.env_state, state.params, state.obs_stats, state.episodes),
             jax.random.split(rollout_key, config.rollout_steps),
         )  # batch fields: (T, E, ...)
         obs_stats = running_stats.update_stats(state.obs_stats, batch.obs)
         norm = lambda obs: running_stats.normalize(obs_stats, obs)  # noqa: E731
+        raw_cost = batch.cost
         batch = batch._replace(obs=norm(batch.obs), next_obs=norm(batch.next_obs))
+        return_trace, return_stats = state.return_trace, state.return_stats
+        if config.normalize_returns:
+            signals = jnp.stack([batch.reward, batch.cost], -1)
+            return_trace, return_stats, scaled = scale_by_return_std(
+                return_trace, return_stats, signals, done, config.gamma
+            )
+            batch = batch._replace(reward=scaled[..., 0], cost=scaled[..., 1])
         params = state.params
         reward_values = reward_critic.apply(params.reward_critic, batch.obs)[..., 0]
         reward_next = reward_critic.apply(params.reward_critic, batch.next_obs)[..., 0]
@@ -209,6 +260,7 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
                 grads, info = jax.grad(losses, has_aux=True)(
                     params, minibatch, (adv_r, adv_c), ret_r, ret_c, state.multiplier
                 )
+                info["nonfinite_gradients"] = (~jnp.isfinite(optax.global_norm(grads))).astype(jnp.float32)
                 updates, new_opt_state = optimizer.update(grads, opt_state, params)
                 new_params = optax.apply_updates(params, updates)
                 keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(stopped, o, n), new, old)  # noqa: E731
@@ -216,12 +268,14 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
 
             (params, opt_state), info = jax.lax.scan(minibatch_step, (params, opt_state), shuffled)
             stopped = stopped | (jnp.mean(info["approx_kl"]) > 1.5 * config.target_kl)
-            return (params, opt_state, stopped), jax.tree.map(jnp.mean, info)
+            return (params, opt_state, stopped), jax.tree.map(jnp.mean, info) | {
+                "nonfinite_gradients": jnp.sum(info["nonfinite_gradients"])
+            }
 
         (params, opt_state, _), info = jax.lax.scan(
             epoch, (params, state.opt_state, jnp.array(False)), jax.random.split(shuffle_key, config.epochs)
         )
-        mean_cost = jnp.mean(batch.cost)
+        mean_cost = jnp.mean(raw_cost)
         if config.multiplier_rule == "pid":
             kp, ki, kd = config.pid_gains
             pid, multiplier = lagrangian.pid_update(
@@ -232,13 +286,21 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
             multiplier = lagrangian.projected_ascent(
                 state.multiplier, mean_cost, config.budget, config.multiplier_lr, config.multiplier_max
             )
-        metrics = jax.tree.map(lambda x: x[-1], info) | {
-            "reward_per_step": jnp.mean(batch.reward),
-            "true_cost_per_step": jnp.mean(true_cost),
-            "cost_per_step": mean_cost,
-            "multiplier": multiplier,
+        last = episodes.last
+        metrics = {f"solver/{name}": value[-1] for name, value in info.items()} | {
+            "solver/nonfinite_gradients": jnp.sum(info["nonfinite_gradients"]),  # minibatch steps, all epochs
+            "train/nonfinite_envs": jnp.sum(~jnp.all(jnp.isfinite(batch.next_obs), axis=(0, 2))).astype(jnp.float32),
+            "solver/multiplier": multiplier,
+            "solver/cost_per_step": mean_cost,
+            "train/true_cost_per_step": jnp.mean(true_cost),
+            "train/reward": jnp.mean(last[:, 0]),
+            "train/feasible_reward": jnp.mean(last[:, 1]),
+            "train/violation_rate": jnp.mean(last[:, 2]),
+            "train/env_steps": jnp.float32(batch_size),
         }
-        new_state = TrainState(params, opt_state, env_state, obs_stats, multiplier, pid, key)
+        new_state = TrainState(
+            params, opt_state, env_state, obs_stats, return_trace, return_stats, episodes, multiplier, pid, key
+        )
         return new_state, metrics
 
     return init, update

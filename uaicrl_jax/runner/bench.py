@@ -1,9 +1,16 @@
-"""`uaicrl bench env`: random-action rollout throughput of an environment, compile time apart.
+"""`uaicrl bench env` and `uaicrl bench train`: throughput of environments and of training.
+
+`bench env`: random-action rollout throughput of an environment, compile time apart.
 
 The measured program is one `jit`: seeds x environments (nested `vmap`) step `steps` times in a
 `lax.scan` with uniformly random actions drawn inside the program; no resets (our tasks keep
 stepping after an episode ends, at the same cost). Brax's own MJX HalfCheetah can be measured in
 the same process with the same program (`--compare-brax`), as the number to beat.
+
+`bench train`: env steps per second of PPO-Lag or DLPO training (rollouts and updates) with the
+task's preset, seeds vmapped, compile apart; with `--compare-brax`, Brax's own PPO trainer
+(`brax.training.agents.ppo`) on the same env in the same process, batch layout matched: the same
+envs, unroll length, minibatches and epochs per update.
 """
 
 from __future__ import annotations
@@ -125,6 +132,111 @@ def print_env_result(result: dict[str, Any], out: str | None) -> None:
             f"compile {numbers['compile_s']:.1f} s, run {numbers['run_s']:.2f} s)",
             flush=True,
         )
+    text = json.dumps(result, indent=2)
+    if out:
+        with open(out, "w") as handle:
+            handle.write(text + "\n")
+    else:
+        print(text)
+
+
+def replicate_for_pmap(tree, devices):
+    """Stand-in for `jax.device_put_replicated` (removed in jax 0.10, still called by brax 0.14's PPO)."""
+    return jax.tree.map(lambda leaf: jax.device_put(jnp.stack([jnp.asarray(leaf)] * len(devices))), tree)
+
+
+def time_forward_training(config, updates: int, repeats: int) -> dict[str, float]:
+    """Compile time and the best of `repeats` timed chunks of `updates` PPO updates of every seed."""
+    from uaicrl_jax.runner.forward import chunk_of, init_states, make_env
+
+    env = make_env(config)
+    update, states = init_states(env, config)
+    start = time.perf_counter()
+    compiled = jax.jit(chunk_of(update)(updates)).lower(states).compile()
+    compile_s = time.perf_counter() - start
+    states, _ = jax.block_until_ready(compiled(states))  # first run: allocation and transfers
+    run_times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        states, _ = jax.block_until_ready(compiled(states))
+        run_times.append(time.perf_counter() - start)
+    steps = len(config.seeds) * updates * config.ppo.num_envs * config.ppo.rollout_steps
+    return {"compile_s": compile_s, "run_s": min(run_times), "env_steps_per_s": steps / min(run_times)}
+
+
+def time_brax_ppo(env, ppo, updates: int) -> dict[str, float]:
+    """Brax PPO on `env` with PPOConfig `ppo`'s layout: one warm-up eval period (compile), then timed ones."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        from brax.training.agents.ppo import train as brax_ppo
+
+    if not hasattr(jax, "device_put_replicated"):
+        jax.device_put_replicated = replicate_for_pmap
+    reports: list[tuple[float, float]] = []
+    start = time.perf_counter()
+    brax_ppo.train(
+        environment=env, num_timesteps=3 * updates * ppo.num_envs * ppo.rollout_steps, num_evals=4,
+        num_envs=ppo.num_envs, unroll_length=ppo.rollout_steps, batch_size=ppo.num_envs // ppo.minibatches,
+        num_minibatches=ppo.minibatches, num_updates_per_batch=ppo.epochs, episode_length=env.horizon,
+        learning_rate=ppo.learning_rate, discounting=ppo.gamma, gae_lambda=ppo.gae_lambda,
+        clipping_epsilon=ppo.clip, normalize_observations=True, max_grad_norm=ppo.max_grad_norm, entropy_cost=0.0,
+        num_eval_envs=ppo.num_envs, run_evals=False,
+        progress_fn=lambda step, metrics: reports.append((time.perf_counter(), float(metrics.get("training/sps", 0)))),
+    )  # fmt: skip
+    total_s = time.perf_counter() - start
+    rates = [sps for _, sps in reports if sps > 0]
+    return {"total_s": total_s, "env_steps_per_s": max(rates) if rates else float("nan"), "reports": len(reports)}
+
+
+def bench_train(
+    name: str, method: str, num_envs: int, seeds: int, updates: int, repeats: int, noise_std: float,
+    physics: str | None, compare_brax: bool,
+) -> dict[str, Any]:  # fmt: skip
+    """Training throughput of `method` with `name`'s preset (and optionally Brax PPO) as a JSON-ready dict."""
+    from uaicrl_jax.forward_config import forward_config
+    from uaicrl_jax.runner.forward import make_env
+
+    for label, value in (("--num-envs", num_envs), ("--seeds", seeds), ("--updates", updates), ("--repeats", repeats)):
+        if value < 1:
+            raise ValueError(f"{label} {value} must be at least 1")
+    pairs = [f"ppo.num_envs={num_envs}", f"seeds={','.join(str(s) for s in range(seeds))}"]
+    config = forward_config(name, noise_std, method, pairs + ([f"env.physics={physics}"] if physics else []))
+    result = {
+        "env": name,
+        "method": method,
+        "num_envs": num_envs,
+        "rollout_steps": config.ppo.rollout_steps,
+        "minibatches": config.ppo.minibatches,
+        "epochs": config.ppo.epochs,
+        "seeds": seeds,
+        "updates": updates,
+        **time_forward_training(config, updates, repeats),
+        "device": device_description(),
+        "versions": package_versions(BENCH_PACKAGES),
+    }
+    if compare_brax and num_envs % config.ppo.minibatches:
+        raise ValueError(
+            f"--num-envs {num_envs} must be a multiple of the preset's {config.ppo.minibatches} minibatches "
+            "for Brax PPO's matched layout (its minibatch is whole environments)"
+        )
+    if compare_brax:
+        result["brax_ppo"] = time_brax_ppo(make_env(config), config.ppo, updates)
+    return result
+
+
+def print_train_result(result: dict[str, Any], out: str | None) -> None:
+    device = result["device"]["device_kind"]
+    print(
+        f"{result['method']} on {result['env']}: {result['env_steps_per_s']:,.0f} env steps/s on {device} "
+        f"({result['seeds']} seeds x {result['num_envs']} envs x {result['rollout_steps']} steps x "
+        f"{result['updates']} updates; compile {result['compile_s']:.1f} s, run {result['run_s']:.2f} s)",
+        flush=True,
+    )
+    if "brax_ppo" in result:
+        brax = result["brax_ppo"]
+        print(f"brax ppo on {result['env']}: {brax['env_steps_per_s']:,.0f} env steps/s (its training/sps)")
     text = json.dumps(result, indent=2)
     if out:
         with open(out, "w") as handle:

@@ -1,4 +1,8 @@
-"""The `uaicrl` command line: `uaicrl train ...`, `uaicrl expert ...` and `uaicrl bench env ...`."""
+"""The `uaicrl` command line: `uaicrl train ...`, `uaicrl expert ...` and `uaicrl bench env|train ...`.
+
+Gridworld runs go to the ICRL loop (`runner.train`); the continuous tasks (the five MuJoCo tasks
+and the toy `point-wall`) with methods ppo, ppo-lag, dlpo go to the forward runner (`runner.forward`).
+"""
 
 from __future__ import annotations
 
@@ -7,9 +11,14 @@ import dataclasses
 import sys
 from pathlib import Path
 
+import envs
 from uaicrl_jax import experts
 from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, method_config, override
+from uaicrl_jax.forward_config import FORWARD_METHODS, ForwardConfig, forward_config
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
+
+CONTINUOUS_ENVS = (*envs.MUJOCO_TASKS, "point-wall")
+EXPERT_EPISODES = {"blocked-halfcheetah": 10}  # Table B.1: 10 HalfCheetah, 50 other MuJoCo tasks
 
 USER_ERRORS = (ConfigError, TrainingError, experts.ExpertDataError, ValueError)
 
@@ -19,6 +28,9 @@ def _env_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--setting", type=int, default=1, help="paper Gridworld map 1, 2 or 3 (default: 1)")
     parser.add_argument("--random-rate", type=float, default=0.01, help="p_s, chance of a random action (0.01)")
     parser.add_argument("--map", dest="map_file", help="a map file: rows of S (start), G (goal), X, '.'")
+    parser.add_argument("--noise", type=float, default=0.1, help="MuJoCo tasks: transition noise sigma (0.1)")
+    parser.add_argument("--noise-mode", default="gaussian", help="MuJoCo tasks: gaussian (the paper) or reference")
+    parser.add_argument("--physics", choices=("faithful", "fast"), help="MuJoCo tasks: physics (the task's default)")
 
 
 def _env_overrides(args: argparse.Namespace) -> list[str]:
@@ -36,10 +48,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = commands.add_parser("train", help="train a method; all seeds in one compiled program")
     _env_arguments(run)
-    run.add_argument("--method", default="icrl", help=f"one of {', '.join(METHODS)} (default: icrl)")
+    run.add_argument(
+        "--method",
+        default="icrl",
+        help=f"Gridworld: one of {', '.join(METHODS)} (default icrl); MuJoCo: {', '.join(FORWARD_METHODS)}",
+    )
     run.add_argument("--seeds", type=int, default=5, help="number of seeds, vmapped (default: 5)")
     run.add_argument("--seed", type=int, default=0, help="first seed; seeds are seed..seed+n-1 (default: 0)")
-    run.add_argument("--iterations", type=int, help="ICRL iterations (default: the config's)")
+    run.add_argument("--iterations", type=int, help="ICRL iterations, or PPO updates on MuJoCo (default: preset)")
     run.add_argument("--risk", help="risk measure of the distributional solver: expectation, cvar or var")
     run.add_argument("--risk-level", type=float, help="alpha in (0, 1] for cvar/var")
     run.add_argument("--expert", help="expert .npz from `uaicrl expert` (default: make and cache one)")
@@ -56,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     expert = commands.add_parser("expert", help="solve with the true constraint and store demonstrations")
     _env_arguments(expert)
-    expert.add_argument("--episodes", type=int, default=20, help="number of demonstrations (default: 20)")
+    expert.add_argument("--episodes", type=int, help="demonstrations (default: 20 Gridworld, Table B.1 MuJoCo)")
+    expert.add_argument("--policy", help="MuJoCo: a `uaicrl train` run directory to take the policy from")
     expert.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
     expert.add_argument("--out", required=True, help="output .npz file")
     expert.add_argument("--overwrite", action="store_true", help="replace an existing file")
@@ -73,12 +90,30 @@ def build_parser() -> argparse.ArgumentParser:
     bench_env.add_argument("--noise-mode", default="gaussian", help="gaussian (the paper) or reference")
     bench_env.add_argument("--compare-brax", action="store_true", help="also time Brax's own MJX halfcheetah")
     bench_env.add_argument("--json", help="write the result here (default: print it)")
+    bench_train = bench.add_parser("train", help="PPO-Lag / DLPO training throughput, Brax PPO beside it")
+    bench_train.add_argument("--env", required=True, help="a MuJoCo task, e.g. blocked-halfcheetah")
+    bench_train.add_argument("--method", default="dlpo", choices=FORWARD_METHODS, help="(default: dlpo)")
+    bench_train.add_argument("--num-envs", type=int, default=512, help="parallel environments per seed (512)")
+    bench_train.add_argument("--seeds", type=int, default=1, help="seeds, vmapped (default: 1)")
+    bench_train.add_argument("--updates", type=int, default=20, help="PPO updates per timed run (default: 20)")
+    bench_train.add_argument("--repeats", type=int, default=2, help="timed runs; the best is reported (2)")
+    bench_train.add_argument("--noise", type=float, default=0.1, help="transition noise sigma (default: 0.1)")
+    bench_train.add_argument("--physics", choices=("faithful", "fast"), help="physics mode (default: the task's)")
+    bench_train.add_argument("--compare-brax", action="store_true", help="also time Brax's PPO on the same env")
+    bench_train.add_argument("--json", help="write the result here (default: print it)")
     return parser
 
 
 def run_bench(args: argparse.Namespace) -> None:
     from uaicrl_jax.runner import bench
 
+    if args.target == "train":
+        result = bench.bench_train(
+            args.env, args.method, args.num_envs, args.seeds, args.updates, args.repeats, args.noise,
+            args.physics, args.compare_brax,
+        )  # fmt: skip
+        bench.print_train_result(result, args.json)
+        return
     result = bench.bench_env(
         args.env, args.num_envs, args.seeds, args.steps, args.repeats, args.physics, args.noise,
         args.noise_mode, args.compare_brax,
@@ -86,15 +121,45 @@ def run_bench(args: argparse.Namespace) -> None:
     bench.print_env_result(result, args.json)
 
 
-def train_config(args: argparse.Namespace) -> TrainConfig:
+def stored_config_class(out: Path) -> type:
+    """The config class a run directory was made with (a forward run's config has a `ppo` section)."""
+    import json
+
+    path = out / "config.json"
+    if path.is_file() and "ppo" in json.loads(path.read_text()).get("config", {}):
+        return ForwardConfig
+    return TrainConfig
+
+
+def seed_list(args: argparse.Namespace) -> str:
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds {args.seeds} must be at least 1")
+    return ",".join(str(args.seed + i) for i in range(args.seeds))
+
+
+def forward_train_config(args: argparse.Namespace) -> ForwardConfig:
+    if args.map_file or args.expert:
+        raise ConfigError(f"--map and --expert are for Gridworld runs, not for env {args.env!r}")
+    pairs = [f"env.noise_mode={args.noise_mode}", f"seeds={seed_list(args)}", f"overwrite={args.overwrite}"]
+    optional = {"env.physics": args.physics, "loop.updates": args.iterations, "ppo.risk_measure": args.risk,
+                "ppo.risk_level": args.risk_level, "out": args.out}  # fmt: skip
+    pairs += [f"{key}={value}" for key, value in optional.items() if value is not None]
+    return forward_config(args.env, args.noise, args.method, pairs + args.set)
+
+
+def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
     if args.resume:
         if not args.out:
             raise ConfigError("--resume needs --out, the run directory to continue")
-        config = dataclasses.replace(load_run_config(Path(args.out)), resume=True, overwrite=False)
-        return override(config, [f"loop.iterations={args.iterations}"] if args.iterations else [])
-    if args.seeds < 1:
-        raise ConfigError(f"--seeds {args.seeds} must be at least 1")
-    pairs = _env_overrides(args) + [f"seeds={','.join(str(args.seed + i) for i in range(args.seeds))}"]
+        cls = stored_config_class(Path(args.out))
+        config = dataclasses.replace(load_run_config(Path(args.out), cls), resume=True, overwrite=False)
+        length = "loop.updates" if cls is ForwardConfig else "loop.iterations"
+        return override(config, [f"{length}={args.iterations}"] if args.iterations else [])
+    if args.env in CONTINUOUS_ENVS:
+        return forward_train_config(args)
+    if args.physics or args.noise_mode != "gaussian":
+        raise ConfigError(f"--physics and --noise-mode are for the MuJoCo tasks, not for env {args.env!r}")
+    pairs = _env_overrides(args) + [f"seeds={seed_list(args)}"]
     if args.iterations is not None:
         pairs.append(f"loop.iterations={args.iterations}")
     if args.risk is not None:
@@ -111,18 +176,43 @@ def train_config(args: argparse.Namespace) -> TrainConfig:
     return method_config(args.method, pairs)
 
 
+def continuous_expert(args: argparse.Namespace, episodes: int) -> tuple[dict, dict]:
+    """Demonstrations from --policy RUN, or from a PPO-Lag preset run trained next to --out first."""
+    from uaicrl_jax.runner import forward
+
+    run_dir = (
+        Path(args.policy) if args.policy else Path(args.out).with_suffix("").with_name(Path(args.out).stem + "-ppo-lag")
+    )
+    if not args.policy:
+        resume = (run_dir / "config.json").is_file()
+        pairs = [f"seeds={args.seed}", f"out={run_dir}", f"resume={resume}", f"env.noise_mode={args.noise_mode}"]
+        config = forward_config(
+            args.env, args.noise, "ppo-lag", pairs + ([f"env.physics={args.physics}"] if args.physics else [])
+        )
+        print(f"training the PPO-Lag expert in {run_dir} (the preset's budget; pass --policy RUN to reuse a run)")
+        forward.train_forward(config)
+    return forward.expert_from_run(run_dir, episodes, args.seed)
+
+
 def run_expert(args: argparse.Namespace) -> None:
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise ConfigError(f"{str(out)!r} already exists; pass --overwrite to replace it")
-    if args.episodes < 1:
-        raise ConfigError(f"--episodes {args.episodes} must be at least 1")
-    config = override(TrainConfig(), _env_overrides(args))
-    env = make_env(config)
-    arrays, meta = experts.generate(env, args.episodes, args.seed, config.solver)
+    episodes = (
+        args.episodes
+        if args.episodes is not None
+        else EXPERT_EPISODES.get(args.env, 50 if args.env in envs.MUJOCO_TASKS else 20)
+    )
+    if episodes < 1:
+        raise ConfigError(f"--episodes {episodes} must be at least 1")
+    if args.env in CONTINUOUS_ENVS:
+        arrays, meta = continuous_expert(args, episodes)
+    else:
+        config = override(TrainConfig(), _env_overrides(args))
+        arrays, meta = experts.generate(make_env(config), episodes, args.seed, config.solver)
     experts.save(out, arrays, meta)
     print(
-        f"wrote {args.episodes} demonstrations to {out}: mean return {meta['returns_mean']:.3f}, "
+        f"wrote {episodes} demonstrations to {out}: mean return {meta['returns_mean']:.3f}, "
         f"violation rate {meta['violation_rate']:.3f}"
     )
 
@@ -132,7 +222,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "train":
             config = train_config(args)
-            train(config)
+            if isinstance(config, ForwardConfig):
+                from uaicrl_jax.runner.forward import train_forward
+
+                train_forward(config)
+            else:
+                train(config)
         elif args.command == "expert":
             run_expert(args)
         else:

@@ -13,7 +13,6 @@ import json
 import platform
 import shutil
 import subprocess
-import time
 from datetime import datetime
 from importlib import metadata
 from pathlib import Path
@@ -26,16 +25,12 @@ import numpy as np
 import envs
 from uaicrl_jax import __version__, experts, icrl
 from uaicrl_jax.config import ConfigError, TrainConfig, from_dict, to_dict, validate
-from uaicrl_jax.runner import plots
-from uaicrl_jax.runner.checkpoint import Checkpoints
-from uaicrl_jax.runner.logging import MetricsCSV, progress_line, read_metrics, write_json
+from uaicrl_jax.runner import driver, plots
+from uaicrl_jax.runner.driver import TrainingError
+from uaicrl_jax.runner.logging import progress_line, read_metrics, write_json
 
 EVAL_STREAM = 2**31 - 1  # folded into each seed's key for the evaluation episodes
 SUMMARY_METRICS = ("violation_rate", "feasible_reward", "reward", "reward_valid")
-
-
-class TrainingError(RuntimeError):
-    """The run stopped: a non-finite value, or a run directory that cannot be used."""
 
 
 def make_env(config: TrainConfig):
@@ -58,30 +53,31 @@ def default_out(config: TrainConfig) -> Path:
     return Path("runs") / f"{config.env.name}-{config.method}-{stamp}"
 
 
-def load_run_config(out: Path) -> TrainConfig:
-    """The resolved config a run directory was started with."""
+def load_run_config(out: Path, cls: type = TrainConfig):
+    """The resolved config (of dataclass `cls`) a run directory was started with."""
     path = Path(out) / "config.json"
     if not path.is_file():
         raise TrainingError(f"{str(out)!r} holds no run to resume (no config.json); start it without --resume")
     stored = json.loads(path.read_text())["config"]
-    return from_dict(TrainConfig, stored)
+    return from_dict(cls, stored)
 
 
-def prepare_directory(out: Path, config: TrainConfig) -> None:
-    """Refuse to touch a user's files unless --overwrite or --resume says so."""
+def prepare_directory(out: Path, config, may_change: tuple[str, str] = ("loop", "iterations")) -> None:
+    """Refuse to touch a user's files unless --overwrite or --resume says so; a resumed run must keep
+    its config except the `may_change` (section, field), its length."""
     occupied = out.exists() and any(out.iterdir())
     if config.resume:
-        stored = load_run_config(out)
+        stored = load_run_config(out, type(config))
         mine, theirs = to_dict(dataclasses.replace(config, resume=False, overwrite=False)), to_dict(stored)
-        for section in ("loop",):
-            mine[section].pop("iterations"), theirs[section].pop("iterations")
+        section, field = may_change
+        mine[section].pop(field), theirs[section].pop(field)
         for key in ("out", "resume", "overwrite"):
             mine.pop(key), theirs.pop(key)
         if mine != theirs:
             differing = sorted(k for k in mine if mine[k] != theirs[k])
             raise TrainingError(
                 f"{str(out)!r} was started with a different config ({', '.join(differing)} differ); "
-                "resume it with the same settings (only loop.iterations may change)"
+                f"resume it with the same settings (only {section}.{field} may change)"
             )
         return
     if occupied and not config.overwrite:
@@ -121,15 +117,6 @@ def versions() -> dict[str, str]:
     return found
 
 
-def _non_finite(tree) -> list[str]:
-    bad = []
-    for path, leaf in jax.tree_util.tree_leaves_with_path(tree):
-        leaf = np.asarray(leaf)
-        if np.issubdtype(leaf.dtype, np.floating) and not np.all(np.isfinite(leaf)):
-            bad.append(jax.tree_util.keystr(path))
-    return bad
-
-
 def _summary(values: list[float]) -> dict[str, float]:
     return {"mean": float(np.mean(values)), "std": float(np.std(values))}
 
@@ -165,69 +152,27 @@ def run(
     seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
     states = jax.vmap(program.init, in_axes=(0, None))(seed_keys, expert_batch)
 
-    checkpoints = Checkpoints(out / "checkpoints")
-    metrics_csv = MetricsCSV(out / "metrics.csv")
-    done = 0
+    progress = driver.Progress(states, 0)
     if config.resume:
-        latest = checkpoints.latest()
-        if latest is not None:
-            states = checkpoints.restore(latest, states)
-            done = latest
-        metrics_csv.truncate(done)
-        log(f"resuming {out} at iteration {done}")
+        progress = driver.resume_from(out, states)
+        log(f"resuming {out} at iteration {progress.done}")
     run_record = {
         "config": to_dict(config),
         "versions": versions(),
         "expert": {"path": str(expert_path), **expert_meta},
     }
     write_json(out / "config.json", run_record)
-
-    total, per_call = config.loop.iterations, config.loop.iterations_per_call
-    compiled, compile_seconds, run_seconds, env_steps = {}, 0.0, 0.0, 0.0
-    try:
-        while done < total:
-            length = min(per_call, total - done)
-            if length not in compiled:
-                start = time.perf_counter()
-                compiled[length] = jax.jit(program.chunk(length)).lower(states, params, expert_batch).compile()
-                compile_seconds += time.perf_counter() - start
-            start = time.perf_counter()
-            new_states, chunk_metrics = compiled[length](states, params, expert_batch)
-            chunk_metrics = jax.tree.map(np.asarray, jax.block_until_ready(chunk_metrics))
-            seconds = time.perf_counter() - start
-            bad = _non_finite(chunk_metrics) + _non_finite(new_states)
-            if bad:
-                raise TrainingError(
-                    f"non-finite values in iterations {done + 1}-{done + length}: {', '.join(bad[:5])}; "
-                    f"the last good checkpoint (iteration {done}) is kept in {out / 'checkpoints'}"
-                )
-            states = new_states
-            metrics_csv.append(done + 1, seeds, chunk_metrics)
-            done += length
-            checkpoints.save(done, states)
-            run_seconds += seconds
-            steps = float(chunk_metrics["train/env_steps"].sum())
-            env_steps += steps
-            log(progress_line(done, total, steps / max(seconds, 1e-9), chunk_metrics))
-            if on_chunk is not None:
-                on_chunk(done, chunk_metrics)
-    finally:
-        checkpoints.close()
-
+    progress = driver.run_chunks(
+        program.chunk, progress, (params, expert_batch), config.loop.iterations, config.loop.iterations_per_call,
+        out, seeds, progress_line, log, on_chunk,
+    )  # fmt: skip
+    states = progress.states
     states = jax.jit(jax.vmap(program.final_solve, in_axes=(0, None)))(states, params)
     results = evaluate(program, states, config, seeds, env)
     write_json(out / "results.json", results)
-    timing = {
-        "compile_seconds": compile_seconds,
-        "run_seconds": run_seconds,
-        "env_steps": env_steps,
-        "env_steps_per_second": env_steps / max(run_seconds, 1e-9),
-        "backend": jax.default_backend(),
-        "devices": [str(d) for d in jax.devices()],
-    }
-    write_json(out / "timing.json", timing)
+    write_json(out / "timing.json", progress.timing())
     write_plots(program, states, config, env, expert_arrays, out)
-    log(summary_table(results, compile_seconds, run_seconds, out))
+    log(summary_table(results, progress.compile_seconds, progress.run_seconds, out))
     return results, program, states
 
 

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# The GPU runs of docs/benchmarks.md "Training": `uaicrl bench train` (DLPO, Brax PPO beside it), then
+# PPO-Lag and DLPO with the true constraint on Blocked HalfCheetah, sigma 0.1, 4 seeds, the preset
+# budget (1000 updates of 10,240 env steps per seed), both runs at once on the one GPU, each stopping
+# gracefully after MAX_SECONDS (results.json says how many updates ran). Outputs go under $1;
+# a third argument "no" skips the bench.
+set -u
+out=${1:?usage: experiments/forward_gpu_runs.sh OUT_DIR [MAX_SECONDS]}
+max_seconds=${2:-330}
+bench=${3:-yes}
+mkdir -p "$out"
+nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
+if [ "$bench" = yes ]; then
+  uaicrl bench train --env blocked-halfcheetah --method dlpo --num-envs 512 --seeds 4 --updates 10 \
+    --compare-brax --json "$out/bench_train_dlpo.json" 2>&1 | grep -v '^ \|^[{}]'
+fi
+for method in ppo-lag dlpo; do
+  XLA_PYTHON_CLIENT_MEM_FRACTION=0.4 uaicrl train --env blocked-halfcheetah --noise 0.1 --method "$method" \
+    --seeds 4 --seed 0 --out "$out/hc-$method" --set loop.max_seconds="$max_seconds" --set loop.updates_per_call=25 > "$out/hc-$method.log" 2>&1 &
+done
+wait
+tail -n 12 "$out"/hc-*.log
+uaicrl expert --env blocked-halfcheetah --noise 0.1 --policy "$out/hc-ppo-lag" --out "$out/blocked-halfcheetah-0.1.npz"
+rm -rf "$out"/hc-*/checkpoints  # large (mjx.Data of every env); the metrics, results and plots stay

@@ -1,0 +1,147 @@
+"""Configuration of the continuous forward runs (PPO, PPO-Lag, DLPO with the true constraint) and
+the presets of the paper's five MuJoCo tasks.
+
+`preset(task, noise, method)` gives the paper's Table B.1 values where it lists them, the authors'
+PPO-Lag/DLPO configs where it does not (reference_algorithms.md §8.1-8.2), and our one deliberate
+departure: the batch layout. Each update still sees the authors' 5 envs x 2048 steps = 10,240
+samples and the run the authors' number of updates (so the multiplier moves as often), but laid out
+as 512 envs x 20 steps and 32 minibatches of 320 (the authors: minibatches of 64 or 128), so a GPU
+runs it in parallel.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from uaicrl_jax.config import ConfigError, override
+from uaicrl_jax.ppo_lag import COST_CRITICS, PPOConfig
+from uaicrl_jax.risk import check_risk
+
+FORWARD_METHODS = ("ppo", "ppo-lag", "dlpo")
+FORWARD_ENVS = ("blocked-halfcheetah", "blocked-ant", "blocked-walker", "blocked-swimmer", "biased-pendulum")
+
+
+@dataclasses.dataclass(frozen=True)
+class ForwardEnvConfig:
+    name: str = "blocked-halfcheetah"
+    noise_std: float = 0.1  # sigma of the Gaussian transition noise (paper: 0.1, 0.01, 0.001)
+    noise_mode: str = "gaussian"  # gaussian (paper) | reference (the authors' code)
+    physics: str | None = None  # faithful | fast; None: the task's default (docs/benchmarks.md)
+    observation: str = "state"  # state | benchmark (Ant's 113-dimensional layout)
+
+
+@dataclasses.dataclass(frozen=True)
+class ForwardLoopConfig:
+    updates: int = 1000  # PPO updates of num_envs x rollout_steps env steps each
+    updates_per_call: int = 50  # updates per compiled call (a checkpoint and a progress line after each)
+    eval_episodes: int = 10  # fresh evaluation episodes per seed at the end (authors: 10, Pendulum 50)
+    eval_cvar_level: float = 0.25  # results report the CVaR at this level of the episode cost
+    max_seconds: float = 0.0  # stop after the first chunk that ends past this wall time; 0: no limit
+
+
+@dataclasses.dataclass(frozen=True)
+class ForwardConfig:
+    env: ForwardEnvConfig = ForwardEnvConfig()
+    method: str = "ppo-lag"
+    seeds: tuple[int, ...] = (0, 1, 2, 3)
+    ppo: PPOConfig = PPOConfig()
+    loop: ForwardLoopConfig = ForwardLoopConfig()
+    out: str | None = None
+    overwrite: bool = False
+    resume: bool = False
+
+
+# Per task, sigma = 0.1: (PPO lr, target KL, reward GAE lambda, cost GAE lambda, nu init, nu lr,
+# CVaR level) from Table B.1; (clip, epochs, updates) from the authors' true-cost configs (§8.2;
+# updates = n_iters x forward_timesteps / 10,240). Walker's true-cost config departs from Table B.1
+# (lr 3e-4, lambda 0.95, nu 1 / 0.1); we keep Table B.1's values and only its 100 iterations.
+TASK_VALUES: dict[str, dict] = {
+    "blocked-halfcheetah": dict(learning_rate=3e-4, target_kl=0.01, gae_lambda=0.95, cost_gae_lambda=0.95,
+                                multiplier_init=1.0, multiplier_lr=0.1, risk_level=0.25,
+                                clip=0.2, epochs=10, updates=50 * 20),
+    "blocked-ant": dict(learning_rate=3e-5, target_kl=0.02, gae_lambda=0.9, cost_gae_lambda=0.9,
+                        multiplier_init=0.05, multiplier_lr=0.02, risk_level=0.95,
+                        clip=0.4, epochs=20, updates=30 * 20),
+    "blocked-walker": dict(learning_rate=1e-4, target_kl=0.02, gae_lambda=0.9, cost_gae_lambda=0.9,
+                           multiplier_init=0.1, multiplier_lr=0.05, risk_level=0.95,
+                           clip=0.4, epochs=20, updates=100 * 20),
+    "blocked-swimmer": dict(learning_rate=3e-4, target_kl=0.01, gae_lambda=0.9, cost_gae_lambda=0.95,
+                            multiplier_init=1.0, multiplier_lr=0.01, risk_level=0.95,
+                            clip=0.4, epochs=20, updates=130 * 5),
+    "biased-pendulum": dict(learning_rate=1e-4, target_kl=0.02, gae_lambda=0.9, cost_gae_lambda=0.9,
+                            multiplier_init=0.1, multiplier_lr=0.05, risk_level=0.25,
+                            clip=0.4, epochs=20, updates=800 * 2),
+}  # fmt: skip
+EVAL_EPISODES = {"biased-pendulum": 50}  # authors' n_eval_episodes; 10 elsewhere
+
+
+def small_noise_updates(task: str, method: str, updates: int) -> int:
+    """The authors' Swimmer runs at sigma 0.01 / 0.001 (§8.2): DLPO 100 iterations, PPO-Lag 300 x 20k."""
+    if task != "blocked-swimmer":
+        return updates
+    return 100 * 5 if method == "dlpo" else 300 * 2
+
+
+def preset(task: str, noise_std: float = 0.1, method: str = "ppo-lag") -> ForwardConfig:
+    """The paper's settings for `method` on `task` at transition noise `noise_std`."""
+    if task not in TASK_VALUES:
+        raise ConfigError(f"no preset for env {task!r}; presets exist for {', '.join(TASK_VALUES)}")
+    values = dict(TASK_VALUES[task])
+    updates = values.pop("updates")
+    if noise_std < 0.1:
+        updates = small_noise_updates(task, method, updates)
+    ppo = PPOConfig(
+        num_envs=512, rollout_steps=20, minibatches=32,  # ours: 10,240 samples per update, as the authors'
+        policy_hidden=(64, 64), critic_hidden=(64, 64), cost_critic_hidden=(256, 256),  # Table B.1
+        num_quantiles=64, gamma=0.99, cost_gamma=0.99,  # Table B.1
+        budget=1e-8,  # the paper's epsilon (App. B.3); the authors' code uses 0
+        cost_critic="spline" if method == "dlpo" else "scalar",
+        risk_measure="cvar" if method == "dlpo" else "expectation",  # Table B.1: CVaR (DLPO-averse)
+        **values,
+    )  # fmt: skip
+    if method == "ppo":
+        ppo = dataclasses.replace(ppo, multiplier_init=0.0, multiplier_lr=0.0)  # the multiplier stays 0
+    loop = ForwardLoopConfig(updates=updates, eval_episodes=EVAL_EPISODES.get(task, 10))
+    return ForwardConfig(ForwardEnvConfig(task, noise_std), method, ppo=ppo, loop=loop)
+
+
+def forward_config(task: str, noise_std: float, method: str, assignments: list[str]) -> ForwardConfig:
+    """The preset (or, for a task without one, the defaults), then `section.field=value` overrides."""
+    if method not in FORWARD_METHODS:
+        raise ConfigError(f"method {method!r} is not one of {', '.join(FORWARD_METHODS)} on env {task!r}")
+    base = preset(task, noise_std, method) if task in TASK_VALUES else ForwardConfig(method=method)
+    config = override(base, [f"env.name={task}", f"env.noise_std={noise_std}", *assignments])
+    return validate(config)
+
+
+def validate(config: ForwardConfig) -> ForwardConfig:
+    """Raise `ConfigError` with one sentence for the first value that is not allowed."""
+    ppo, loop = config.ppo, config.loop
+    checks = [
+        (config.method in FORWARD_METHODS, f"method {config.method!r} is not one of {', '.join(FORWARD_METHODS)}"),
+        (len(config.seeds) > 0, "at least one seed is needed"),
+        (len(set(config.seeds)) == len(config.seeds), f"seeds {list(config.seeds)} repeat a value"),
+        (config.env.noise_std >= 0, f"noise {config.env.noise_std} is negative; sigma must be >= 0"),
+        (ppo.cost_critic in COST_CRITICS, f"cost_critic {ppo.cost_critic!r} is not one of {', '.join(COST_CRITICS)}"),
+        (ppo.multiplier_rule in ("ascent", "pid"), f"multiplier_rule {ppo.multiplier_rule!r} is not ascent or pid"),
+        (0.0 < ppo.gamma < 1.0, f"gamma {ppo.gamma} is outside (0, 1)"),
+        (ppo.learning_rate > 0, f"learning rate {ppo.learning_rate} must be > 0"),
+        (min(ppo.num_envs, ppo.rollout_steps, ppo.epochs, ppo.minibatches) >= 1,
+         "num_envs, rollout_steps, epochs and minibatches must be at least 1"),
+        ((ppo.num_envs * ppo.rollout_steps) % ppo.minibatches == 0,
+         f"num_envs x rollout_steps = {ppo.num_envs * ppo.rollout_steps} is not divisible by "
+         f"minibatches={ppo.minibatches}"),
+        (loop.updates >= 1, f"updates {loop.updates} must be at least 1"),
+        (loop.updates_per_call >= 1, f"updates_per_call {loop.updates_per_call} must be at least 1"),
+        (loop.eval_episodes >= 1, f"eval_episodes {loop.eval_episodes} must be at least 1"),
+        (0.0 < loop.eval_cvar_level <= 1.0, f"eval_cvar_level {loop.eval_cvar_level} is outside (0, 1]"),
+        (loop.max_seconds >= 0, f"max_seconds {loop.max_seconds} is negative"),
+    ]  # fmt: skip
+    for ok, message in checks:
+        if not ok:
+            raise ConfigError(message)
+    try:
+        check_risk(ppo.risk_measure, ppo.risk_level)
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+    return config

@@ -1,0 +1,130 @@
+"""The host loop around a compiled training program, shared by every `uaicrl train` run.
+
+Chunk after chunk: compile the chunk once per length (AOT, timed apart), run it, refuse non-finite
+metrics or states (the last good checkpoint stays; the failed chunk's metrics go to
+nonfinite_chunk.csv, to see what turned first), append the metrics CSV, checkpoint, print a
+progress line. A chunk returns metrics as name -> (seeds, iterations) arrays, among them
+`train/env_steps`, the env steps each iteration took per seed.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import jax
+import numpy as np
+
+from uaicrl_jax.runner.checkpoint import Checkpoints
+from uaicrl_jax.runner.logging import MetricsCSV
+
+
+class TrainingError(RuntimeError):
+    """The run stopped: a non-finite value, or a run directory that cannot be used."""
+
+
+@dataclass
+class Progress:
+    """Where a run stands: its states and what the host loop measured."""
+
+    states: Any
+    done: int
+    compile_seconds: float = 0.0
+    run_seconds: float = 0.0
+    env_steps: float = 0.0
+    stopped_early: bool = False
+
+    def timing(self) -> dict:
+        return {
+            "compile_seconds": self.compile_seconds,
+            "run_seconds": self.run_seconds,
+            "env_steps": self.env_steps,
+            "env_steps_per_second": self.env_steps / max(self.run_seconds, 1e-9),
+            "backend": jax.default_backend(),
+            "devices": [str(d) for d in jax.devices()],
+        }
+
+
+def non_finite(tree) -> list[str]:
+    """Paths of the floating leaves of `tree` that hold a NaN or an infinity."""
+    bad = []
+    for path, leaf in jax.tree_util.tree_leaves_with_path(tree):
+        leaf = np.asarray(leaf)
+        if np.issubdtype(leaf.dtype, np.floating) and not np.all(np.isfinite(leaf)):
+            bad.append(jax.tree_util.keystr(path))
+    return bad
+
+
+def resume_from(out: Path, states: Any) -> Progress:
+    """The latest checkpoint's states in `out` (or `states` if there is none); later metrics rows dropped."""
+    checkpoints = Checkpoints(out / "checkpoints")
+    try:
+        latest = checkpoints.latest()
+        progress = Progress(states, 0) if latest is None else Progress(checkpoints.restore(latest, states), latest)
+    finally:
+        checkpoints.close()
+    MetricsCSV(out / "metrics.csv").truncate(progress.done)
+    return progress
+
+
+def run_chunks(
+    make_chunk: Callable[[int], Callable],
+    progress: Progress,
+    args: tuple,
+    total: int,
+    per_call: int,
+    out: Path,
+    seeds: list[int],
+    describe: Callable[[int, int, float, dict], str],
+    log: Callable[[str], None] = print,
+    on_chunk: Callable[[int, dict], None] | None = None,
+    max_seconds: float = 0.0,
+) -> Progress:
+    """Run iterations progress.done+1 .. total, `per_call` per compiled call of `make_chunk(length)`.
+
+    make_chunk(length)(states, *args) -> (states, metrics); describe(done, total, sps, metrics) is the
+    progress line. With max_seconds > 0, stop after the first chunk that ends past that wall time."""
+    checkpoints = Checkpoints(out / "checkpoints")
+    metrics_csv = MetricsCSV(out / "metrics.csv")
+    compiled: dict[int, Any] = {}
+    started = time.perf_counter()
+    try:
+        while progress.done < total:
+            length = min(per_call, total - progress.done)
+            if length not in compiled:
+                start = time.perf_counter()
+                compiled[length] = jax.jit(make_chunk(length)).lower(progress.states, *args).compile()
+                progress.compile_seconds += time.perf_counter() - start
+            start = time.perf_counter()
+            new_states, chunk_metrics = compiled[length](progress.states, *args)
+            chunk_metrics = jax.tree.map(np.asarray, jax.block_until_ready(chunk_metrics))
+            seconds = time.perf_counter() - start
+            bad_metrics, bad_states = non_finite(chunk_metrics), non_finite(new_states)
+            if bad_metrics or bad_states:
+                MetricsCSV(out / "nonfinite_chunk.csv").append(progress.done + 1, seeds, chunk_metrics)
+                found = [f"metrics {', '.join(bad_metrics[:5])}" if bad_metrics else "",
+                         f"state {', '.join(bad_states[:5])}" if bad_states else ""]  # fmt: skip
+                raise TrainingError(
+                    f"non-finite values in iterations {progress.done + 1}-{progress.done + length}: "
+                    f"{'; '.join(f for f in found if f)}; the last good checkpoint (iteration {progress.done}) "
+                    f"is kept in {out / 'checkpoints'}"
+                )
+            progress.states = new_states
+            metrics_csv.append(progress.done + 1, seeds, chunk_metrics)
+            progress.done += length
+            checkpoints.save(progress.done, progress.states)
+            progress.run_seconds += seconds
+            steps = float(chunk_metrics["train/env_steps"].sum())
+            progress.env_steps += steps
+            log(describe(progress.done, total, steps / max(seconds, 1e-9), chunk_metrics))
+            if on_chunk is not None:
+                on_chunk(progress.done, chunk_metrics)
+            if max_seconds and time.perf_counter() - started > max_seconds and progress.done < total:
+                progress.stopped_early = True
+                log(f"stopping after iteration {progress.done} of {total}: past max_seconds={max_seconds:g}")
+                break
+    finally:
+        checkpoints.close()
+    return progress
