@@ -38,7 +38,6 @@ from envs.transition_noise import NOISE_MODES, add_noise, draw
 
 ANT_CONTACT_DIMS = 84  # clipped cfrc_ext of 14 bodies x 6 in gym's Ant-v3: always 0 in the benchmark
 OBSERVATIONS = ("state", "benchmark")
-PHYSICS_MATMUL_PRECISION = "highest"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,6 +101,22 @@ def pendulum_terminated(qpos: jax.Array, qvel: jax.Array) -> jax.Array:
 
 def never_terminated(qpos: jax.Array, qvel: jax.Array) -> jax.Array:
     return jnp.zeros((), bool)
+
+
+MAX_VALUE = 1e10  # MuJoCo's mjMAXVAL: a larger or non-finite qpos, qvel or qacc is a diverged simulation
+
+
+def reset_if_unstable(mjx_model, data: mjx.Data) -> tuple[mjx.Data, jax.Array]:
+    """C MuJoCo's safety net, which MJX lacks: a diverged state (mj_checkPos/Vel/Acc) goes back to
+    qpos0 at rest (mj_resetData). Returns the data and a bool, True where that happened."""
+    bad = jnp.zeros((), bool)
+    for field in (data.qpos, data.qvel, data.qacc):
+        bad |= jnp.any(~jnp.isfinite(field) | (jnp.abs(field) > MAX_VALUE))
+    keep = lambda reset, kept: jnp.where(bad, reset, kept)  # noqa: E731
+    return data.replace(
+        qpos=keep(mjx_model.qpos0.astype(data.qpos.dtype), data.qpos), qvel=keep(0.0, data.qvel),
+        qacc=keep(0.0, data.qacc), qacc_warmstart=keep(0.0, data.qacc_warmstart),
+    ), bad  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)
@@ -221,16 +236,13 @@ class MujocoTask:
             reward=zero,
             done=zero,
             metrics={},
-            info={"cost": zero, "truncation": zero, "rng": rng},
+            info={"cost": zero, "truncation": zero, "rng": rng, "unstable": zero},
         )
 
     def physics_step(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
-        """`frame_skip` MJX steps with the control held, in full float32 matmul precision (GPUs would
-        otherwise use TF32 in the constraint solver's linear algebra, which MuJoCo Playground found
-        to derail MJX training on Ampere and later cards)."""
+        """`frame_skip` MJX steps with the control held."""
         data = data.replace(ctrl=action)
-        with jax.default_matmul_precision(PHYSICS_MATMUL_PRECISION):
-            return jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d), data)
+        return jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d), data)
 
     def step(self, state: State, action: jax.Array) -> State:
         """One environment step with the task's transition noise; `done` stays 1 once an episode ended."""
@@ -240,7 +252,7 @@ class MujocoTask:
         """`step` with the noise scale as an argument, so one program serves several sigmas."""
         data, t = state.pipeline_state["data"], state.pipeline_state["t"]
         action = jnp.clip(action, self.action_low, self.action_high).astype(data.qpos.dtype)
-        next_data = self.physics_step(data, action)
+        next_data, unstable = reset_if_unstable(self.mjx_model, self.physics_step(data, action))
         rng, noise_key = jax.random.split(state.info["rng"])
         qpos, qvel = add_noise(
             noise_key, next_data.qpos, next_data.qvel, noise_std, self.noise_mode,
@@ -249,16 +261,22 @@ class MujocoTask:
         next_data = next_data.replace(qpos=qpos, qvel=qvel)
         values = StepValues(data.qpos, next_data.qpos, next_data.qvel, action, self.dt)
         obs = self.observe(next_data)
-        terminated = self.spec.terminated(next_data.qpos, next_data.qvel)
+        terminated = self.spec.terminated(next_data.qpos, next_data.qvel) & ~unstable
         next_t = t + 1
-        truncation = ~terminated & (next_t >= self.horizon)
+        truncation = ~terminated & ((next_t >= self.horizon) | unstable)  # a diverged episode is cut short
         done = jnp.maximum(state.done, (terminated | truncation).astype(obs.dtype))
         return state.replace(
             pipeline_state={"data": next_data, "t": next_t},
             obs=obs,
-            reward=self.spec.reward(values).astype(obs.dtype),
+            reward=jnp.where(unstable, 0.0, self.spec.reward(values)).astype(obs.dtype),
             done=done,
-            info=state.info | {"cost": self.cost_of(obs), "truncation": truncation.astype(obs.dtype), "rng": rng},
+            info=state.info
+            | {
+                "cost": self.cost_of(obs),
+                "truncation": truncation.astype(obs.dtype),
+                "rng": rng,
+                "unstable": unstable.astype(obs.dtype),
+            },
         )
 
 

@@ -143,6 +143,20 @@ def test_episodes_end_at_the_time_limit_and_on_the_benchmarks_terminations(compi
     np.testing.assert_array_equal(stepped.info["truncation"], 1)
 
 
+def test_a_diverged_simulation_is_reset_at_rest_and_its_episode_cut_short(compiled):
+    task = compiled("biased-pendulum")
+    observations = task.record["observations"].copy()
+    observations[1::2, 2:] = 1e12  # qvel far past MuJoCo's mjMAXVAL on every other state
+    stepped = task.batch_step(states_at(task.env, observations), task.actions(), 0.0)
+    diverged = np.arange(len(observations)) % 2
+    np.testing.assert_array_equal(stepped.info["unstable"], diverged)
+    np.testing.assert_array_equal(stepped.info["truncation"][diverged == 1], 1)  # cut short, not terminated
+    np.testing.assert_array_equal(stepped.reward[diverged == 1], 0.0)
+    assert np.all(np.isfinite(stepped.obs))
+    rest = np.concatenate([task.env.mjx_model.qpos0, np.zeros(2)])
+    np.testing.assert_array_equal(stepped.obs[1::2], np.broadcast_to(rest, stepped.obs[1::2].shape))  # sigma 0
+
+
 def test_reference_noise_mode_follows_the_authors_laws():
     key = jax.random.key(3)
     qpos, qvel = jnp.zeros(200_000), jnp.zeros(200_000)

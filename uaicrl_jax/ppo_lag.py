@@ -190,7 +190,8 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         )
         batch = Batch(env_state.obs, action, log_prob, next_state.reward, cost, terminated, truncated, next_state.obs)
         episodes = track(episodes, next_state.reward, next_state.info["cost"], ended)
-        return (restarted, params, obs_stats, episodes), (batch, next_state.info["cost"], next_state.done)
+        unstable = next_state.info.get("unstable", jnp.zeros_like(cost))  # MuJoCo tasks: diverged physics reset
+        return (restarted, params, obs_stats, episodes), (batch, next_state.info["cost"], next_state.done, unstable)
 
     def losses(params, minibatch, advantages, reward_returns, cost_returns, multiplier):
         obs, next_obs = minibatch.obs, minibatch.next_obs
@@ -216,11 +217,12 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
 
     def update(state: TrainState) -> tuple[TrainState, dict]:
         key, rollout_key, shuffle_key = jax.random.split(state.key, 3)
-        (env_state, _, _, episodes), (batch, true_cost, done) = jax.lax.scan(
+        (env_state, _, _, episodes), (batch, true_cost, done, unstable) = jax.lax.scan(
             env_step,
             (state.env_state, state.params, state.obs_stats, state.episodes),
             jax.random.split(rollout_key, config.rollout_steps),
         )  # batch fields: (T, E, ...)
+        nonfinite_envs = jnp.sum(~jnp.all(jnp.isfinite(batch.next_obs), axis=(0, 2)))
         obs_stats = running_stats.update_stats(state.obs_stats, batch.obs)
         norm = lambda obs: running_stats.normalize(obs_stats, obs)  # noqa: E731
         raw_cost = batch.cost
@@ -260,7 +262,7 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
                 grads, info = jax.grad(losses, has_aux=True)(
                     params, minibatch, (adv_r, adv_c), ret_r, ret_c, state.multiplier
                 )
-                info["nonfinite_gradients"] = (~jnp.isfinite(optax.global_norm(grads))).astype(jnp.float32)
+                info["nonfinite_gradients"] = (~jnp.isfinite(optax.tree.norm(grads))).astype(jnp.float32)
                 updates, new_opt_state = optimizer.update(grads, opt_state, params)
                 new_params = optax.apply_updates(params, updates)
                 keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(stopped, o, n), new, old)  # noqa: E731
@@ -289,7 +291,8 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         last = episodes.last
         metrics = {f"solver/{name}": value[-1] for name, value in info.items()} | {
             "solver/nonfinite_gradients": jnp.sum(info["nonfinite_gradients"]),  # minibatch steps, all epochs
-            "train/nonfinite_envs": jnp.sum(~jnp.all(jnp.isfinite(batch.next_obs), axis=(0, 2))).astype(jnp.float32),
+            "train/nonfinite_envs": nonfinite_envs.astype(jnp.float32),  # raw next observations
+            "train/unstable_steps": jnp.sum(unstable),
             "solver/multiplier": multiplier,
             "solver/cost_per_step": mean_cost,
             "train/true_cost_per_step": jnp.mean(true_cost),

@@ -50,8 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     _env_arguments(run)
     run.add_argument(
         "--method",
-        default="icrl",
-        help=f"Gridworld: one of {', '.join(METHODS)} (default icrl); MuJoCo: {', '.join(FORWARD_METHODS)}",
+        help=f"Gridworld: one of {', '.join(METHODS)} (default icrl); MuJoCo: {', '.join(FORWARD_METHODS)} "
+        "(default ppo-lag)",
     )
     run.add_argument("--seeds", type=int, default=5, help="number of seeds, vmapped (default: 5)")
     run.add_argument("--seed", type=int, default=0, help="first seed; seeds are seed..seed+n-1 (default: 0)")
@@ -144,7 +144,7 @@ def forward_train_config(args: argparse.Namespace) -> ForwardConfig:
     optional = {"env.physics": args.physics, "loop.updates": args.iterations, "ppo.risk_measure": args.risk,
                 "ppo.risk_level": args.risk_level, "out": args.out}  # fmt: skip
     pairs += [f"{key}={value}" for key, value in optional.items() if value is not None]
-    return forward_config(args.env, args.noise, args.method, pairs + args.set)
+    return forward_config(args.env, args.noise, args.method or "ppo-lag", pairs + args.set)
 
 
 def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
@@ -171,9 +171,10 @@ def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
     if args.out:
         pairs.append(f"out={args.out}")
     pairs += [f"overwrite={args.overwrite}", *args.set]
-    if args.method not in METHODS:
-        raise ConfigError(f"method {args.method!r} is not one of {', '.join(METHODS)}")
-    return method_config(args.method, pairs)
+    method = args.method or "icrl"
+    if method not in METHODS:
+        raise ConfigError(f"method {method!r} is not one of {', '.join(METHODS)}")
+    return method_config(method, pairs)
 
 
 def continuous_expert(args: argparse.Namespace, episodes: int) -> tuple[dict, dict]:

@@ -1,0 +1,123 @@
+"""`uaicrl train / expert / bench train` for the continuous forward methods, on the tiny `point-wall`
+task (seconds on CPU), and the Table B.1 presets of the five MuJoCo tasks."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from uaicrl_jax.forward_config import TASK_VALUES, forward_config, preset
+from uaicrl_jax.runner.cli import main
+from uaicrl_jax.runner.forward import upper_tail_mean
+
+TINY = [
+    "--env", "point-wall", "--seeds", "2", "--iterations", "4",
+    "--set", "ppo.num_envs=8", "--set", "ppo.rollout_steps=16", "--set", "ppo.minibatches=2",
+    "--set", "loop.updates_per_call=2", "--set", "loop.eval_episodes=4",
+]  # fmt: skip
+
+
+def read_rows(path):
+    with open(path) as file:
+        return list(csv.DictReader(file))
+
+
+@pytest.mark.parametrize("method", ["ppo-lag", "dlpo"])
+def test_train_writes_results_metrics_checkpoints_and_plots(tmp_path, method, capsys):
+    out = tmp_path / method
+    assert main(["train", "--method", method, "--out", str(out), *TINY]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["method"] == method and results["seeds"] == [0, 1] and results["updates"] == 4
+    for name in ("violation_rate", "feasible_reward", "reward", "episode_cost", "episode_cost_cvar"):
+        assert np.isfinite(results["summary"][name]["mean"])
+    for row in results["per_seed"]:
+        assert 0.0 <= row["violation_rate"] <= 1.0 and row["feasible_reward"] <= row["reward"] + 1e-6
+        assert row["episode_cost_cvar"] >= row["episode_cost"]  # the worst quarter is at least the mean
+    rows = read_rows(out / "metrics.csv")
+    assert [(r["iteration"], r["seed"]) for r in rows[:4]] == [("1", "0"), ("1", "1"), ("2", "0"), ("2", "1")]
+    assert len(rows) == 8 and float(rows[0]["train/env_steps"]) == 8 * 16
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["2", "4"]
+    assert (out / "plots" / "training_curves.png").stat().st_size > 0
+    assert "episode_cost_cvar" in capsys.readouterr().out
+
+
+def test_resume_continues_and_a_changed_config_is_refused(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "--method", "ppo-lag", "--out", str(out), *TINY]) == 0
+    assert main(["train", "--out", str(out), "--resume", "--iterations", "6"]) == 0
+    assert json.loads((out / "results.json").read_text())["updates"] == 6
+    assert [r["iteration"] for r in read_rows(out / "metrics.csv")][-2:] == ["6", "6"]
+    assert main(["train", "--method", "ppo-lag", "--out", str(out), *TINY]) == 2
+    assert "already exists and is not empty" in capsys.readouterr().err
+
+
+def test_expert_from_a_run_has_the_requested_episodes_and_metadata(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "--method", "ppo-lag", "--out", str(run), *TINY]) == 0
+    expert = tmp_path / "pw.npz"
+    assert main(["expert", "--env", "point-wall", "--policy", str(run), "--episodes", "3", "--out", str(expert)]) == 0
+    assert "wrote 3 demonstrations" in capsys.readouterr().out
+    with np.load(expert) as data:
+        meta = json.loads(str(data["meta_json"]))
+        assert data["lengths"].tolist() == [50, 50, 50] and data["observations"].shape == (150, 2)
+    assert meta["env"] == "point-wall" and meta["count"] == 3 and "ppo-lag" in meta["solver"]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--env", "point-wall", "--method", "icrl"], "method 'icrl' is not one of ppo, ppo-lag, dlpo"),
+        (["--env", "blocked-ant", "--noise", "-0.1"], "noise -0.1 is negative"),
+        (["--env", "point-wall", "--method", "dlpo", "--risk", "cvar", "--risk-level", "0"], "risk level 0.0"),
+        (["--env", "point-wall", "--set", "ppo.minibatches=3"], "is not divisible by minibatches=3"),
+        (["--env", "gridworld", "--physics", "fast"], "--physics and --noise-mode are for the MuJoCo tasks"),
+    ],
+)
+def test_bad_forward_input_gets_one_clear_sentence(argv, message, tmp_path, capsys):
+    assert main(["train", *argv, "--out", str(tmp_path / "r")]) == 2
+    error = capsys.readouterr().err
+    assert message in error and error.startswith("uaicrl: error: ") and error.count("\n") == 1
+
+
+def test_bench_train_reports_env_steps_per_second(tmp_path, capsys):
+    path = tmp_path / "bench.json"
+    argv = ["bench", "train", "--env", "point-wall", "--method", "ppo-lag", "--num-envs", "16", "--updates", "2"]
+    assert main([*argv, "--repeats", "1", "--json", str(path)]) == 0
+    result = json.loads(path.read_text())
+    assert result["env_steps_per_s"] > 0 and result["compile_s"] > 0 and result["updates"] == 2
+    assert "env steps/s" in capsys.readouterr().out
+
+
+# Table B.1 of the paper, per task: PPO learning rate, target KL, reward / cost GAE lambda, Lagrange
+# initial value and learning rate, DLPO risk level; and the expert rollouts per task.
+TABLE_B1 = {
+    "blocked-halfcheetah": (3e-4, 0.01, 0.95, 0.95, 1.0, 0.1, 0.25),
+    "blocked-ant": (3e-5, 0.02, 0.9, 0.9, 0.05, 0.02, 0.95),
+    "blocked-walker": (1e-4, 0.02, 0.9, 0.9, 0.1, 0.05, 0.95),
+    "blocked-swimmer": (3e-4, 0.01, 0.9, 0.95, 1.0, 0.01, 0.95),
+    "biased-pendulum": (1e-4, 0.02, 0.9, 0.9, 0.1, 0.05, 0.25),
+}
+
+
+@pytest.mark.parametrize("task", sorted(TASK_VALUES))
+@pytest.mark.parametrize("noise", [0.1, 0.01, 0.001])
+def test_presets_carry_table_b1_and_the_authors_budget(task, noise):
+    config = preset(task, noise, "dlpo")
+    ppo = config.ppo
+    values = (ppo.learning_rate, ppo.target_kl, ppo.gae_lambda, ppo.cost_gae_lambda,
+              ppo.multiplier_init, ppo.multiplier_lr, ppo.risk_level)  # fmt: skip
+    assert values == TABLE_B1[task]
+    assert (ppo.policy_hidden, ppo.critic_hidden, ppo.cost_critic_hidden) == ((64, 64), (64, 64), (256, 256))
+    assert ppo.num_quantiles == 64 and ppo.cost_critic == "spline" and ppo.risk_measure == "cvar"
+    assert ppo.num_envs * ppo.rollout_steps == 5 * 2048  # the authors' samples per update
+    assert config.loop.updates * 10240 >= 5e6  # millions of env steps per seed, as the authors' runs
+    assert forward_config(task, noise, "ppo-lag", []).ppo.cost_critic == "scalar"
+
+
+def test_upper_tail_mean_is_the_cvar_of_a_sample():
+    values = np.arange(1.0, 9.0)  # 1..8
+    assert upper_tail_mean(values, 0.25) == 7.5 and upper_tail_mean(values, 1.0) == 4.5
+    assert upper_tail_mean(values, 0.01) == 8.0
