@@ -1,5 +1,8 @@
 """The host loop around a compiled training program, shared by every `uaicrl train` run.
 
+With several local devices, the seed axis is split over them (a one-axis mesh; GSPMD partitions
+the vmapped program) and the shared arguments are replicated.
+
 Chunk after chunk: compile the chunk once per length (AOT, timed apart), run it, refuse non-finite
 metrics or states (the last good checkpoint stays; the failed chunk's metrics go to
 nonfinite_chunk.csv, to see what turned first), append the metrics CSV, checkpoint, print a
@@ -35,6 +38,7 @@ class Progress:
     run_seconds: float = 0.0
     env_steps: float = 0.0
     stopped_early: bool = False
+    seed_devices: int = 1  # devices the seed axis was split over
 
     def timing(self) -> dict:
         return {
@@ -44,6 +48,7 @@ class Progress:
             "env_steps_per_second": self.env_steps / max(self.run_seconds, 1e-9),
             "backend": jax.default_backend(),
             "devices": [str(d) for d in jax.devices()],
+            "seed_devices": self.seed_devices,
         }
 
 
@@ -55,6 +60,25 @@ def non_finite(tree) -> list[str]:
         if np.issubdtype(leaf.dtype, np.floating) and not np.all(np.isfinite(leaf)):
             bad.append(jax.tree_util.keystr(path))
     return bad
+
+
+def seed_devices(num_seeds: int) -> list:
+    """The most local devices that split `num_seeds` evenly (all of them when they divide it)."""
+    devices = jax.local_devices()
+    count = max(n for n in range(1, len(devices) + 1) if num_seeds % n == 0)
+    return devices[:count]
+
+
+def shard_over_seeds(states: Any, args: tuple, num_seeds: int) -> tuple[Any, tuple, int]:
+    """Split the seed axis (the leading axis of every state leaf) over `seed_devices`, replicate the
+    shared arguments; one device: unchanged. Each seed's numbers do not depend on where it runs."""
+    devices = seed_devices(num_seeds)
+    if len(devices) == 1:
+        return states, args, 1
+    mesh = jax.sharding.Mesh(np.array(devices), ("seeds",))
+    split = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
+    whole = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    return jax.device_put(states, split), jax.device_put(args, whole), len(devices)
 
 
 def resume_from(out: Path, states: Any) -> Progress:
@@ -86,6 +110,9 @@ def run_chunks(
 
     make_chunk(length)(states, *args) -> (states, metrics); describe(done, total, sps, metrics) is the
     progress line. With max_seconds > 0, stop after the first chunk that ends past that wall time."""
+    progress.states, args, progress.seed_devices = shard_over_seeds(progress.states, args, len(seeds))
+    if progress.seed_devices > 1:
+        log(f"{len(seeds)} seeds split over {progress.seed_devices} devices")
     checkpoints = Checkpoints(out / "checkpoints")
     metrics_csv = MetricsCSV(out / "metrics.csv")
     compiled: dict[int, Any] = {}

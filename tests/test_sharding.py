@@ -1,0 +1,57 @@
+"""Seeds split over several devices give the numbers of the one-device run. The CPU is forced to
+show 4 devices (`--xla_force_host_platform_device_count`), in subprocesses, since the device count
+is fixed when JAX starts."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+RUNS = {
+    "forward": ["--env", "point-wall", "--method", "dlpo", "--iterations", "4", "--set", "ppo.num_envs=8",
+                "--set", "ppo.rollout_steps=16", "--set", "ppo.minibatches=2", "--set", "loop.updates_per_call=2",
+                "--set", "loop.eval_episodes=4"],
+    "gridworld": ["--env", "gridworld", "--method", "icrl", "--iterations", "2", "--set", "loop.eval_episodes=8",
+                  "--set", "expert.episodes=4", "--set", "loop.iterations_per_call=1"],
+}  # fmt: skip
+
+
+def run(argv: list[str], devices: int, out, tmp_path) -> dict:
+    env = os.environ | {
+        "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}",
+        "UAICRL_CACHE": str(tmp_path / "cache"),
+        "JAX_PLATFORMS": "cpu",
+    }
+    command = [sys.executable, "-m", "uaicrl_jax.runner.cli", "train", *argv, "--seeds", "4", "--out", str(out)]
+    done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    with open(out / "metrics.csv") as file:
+        metrics = list(csv.DictReader(file))
+    return {
+        "log": done.stdout,
+        "metrics": metrics,
+        "results": json.loads((out / "results.json").read_text()),
+        "timing": json.loads((out / "timing.json").read_text()),
+    }
+
+
+@pytest.mark.parametrize("loop", sorted(RUNS))
+def test_four_devices_give_the_one_device_numbers(loop, tmp_path):
+    one = run(RUNS[loop], 1, tmp_path / "one", tmp_path)
+    four = run(RUNS[loop], 4, tmp_path / "four", tmp_path)
+    assert "4 seeds split over 4 devices" in four["log"] and four["timing"]["seed_devices"] == 4
+    assert one["timing"]["seed_devices"] == 1
+    assert [r.keys() for r in one["metrics"]] == [r.keys() for r in four["metrics"]]
+    for row_one, row_four in zip(one["metrics"], four["metrics"], strict=True):
+        np.testing.assert_allclose(
+            [float(v) for v in row_one.values()], [float(v) for v in row_four.values()], rtol=1e-5, atol=1e-6
+        )
+    for seed_one, seed_four in zip(one["results"]["per_seed"], four["results"]["per_seed"], strict=True):
+        assert seed_one.keys() == seed_four.keys()
+        np.testing.assert_allclose(list(seed_one.values()), list(seed_four.values()), rtol=1e-5, atol=1e-6)
