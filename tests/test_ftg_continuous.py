@@ -1,0 +1,81 @@
+"""Continuous FTG (Eq. 9-10, Alg. 3) on the toy `point-wall` task, and the MC-dropout constraint
+model's mutual information on continuous inputs (what UAICRL brings to the MuJoCo tasks)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from uaicrl_jax.constraints import ConstraintBatch
+from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint
+from uaicrl_jax.ftg.continuous import ContinuousFTG, from_transitions
+from uaicrl_jax.rollout import rollout_episodes
+
+ENV = envs.make("point-wall", horizon=20)
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    """A flow fitted to 16 trajectories that run right at full speed."""
+    data = from_transitions(
+        rollout_episodes(ENV, lambda key, state: jnp.ones(1), jax.random.PRNGKey(0), 16, ENV.horizon)
+    )
+    ftg = ContinuousFTG(
+        obs_size=2, action_low=(-1.0,), action_high=(1.0,), hidden=(32, 32), retrieval_hidden=(32, 32),
+        learning_rate=3e-3, retrieval_learning_rate=3e-3, sampled_actions=16, candidates=64, reward_scale=17.0,
+    )  # fmt: skip
+    params, opt = ftg.init(jax.random.PRNGKey(1))
+    fit = jax.jit(lambda p, o, k: ftg.fit(p, o, data, 400, k))
+    before, _ = ftg.residuals(params, data, jax.random.PRNGKey(2))
+    params, opt, metrics = fit(params, opt, jax.random.PRNGKey(3))
+    after, mask = ftg.residuals(params, data, jax.random.PRNGKey(2))
+    return ftg, data, params, before, after, mask, metrics
+
+
+def test_flow_matching_brings_inflow_and_outflow_together(fitted):
+    ftg, data, params, before, after, mask, metrics = fitted
+    mean_sq = lambda r: float(jnp.sum(r**2) / jnp.sum(mask))  # noqa: E731
+    assert mean_sq(after) < 0.1 * mean_sq(before), (mean_sq(before), mean_sq(after))
+    assert mean_sq(after) < 0.05
+    # the terminal reward is carried: the outflow at s_T exceeds lambda R = 17 in flow units
+    states, _, reward = ftg.states(data)
+    assert reward.sum() == 16 and bool(jnp.all(reward[:, -1] == 1))
+    # G retrieves the parent: the error is well below the distance a step moves (about 0.1 per step)
+    parent_error = jnp.abs(ftg.parent(params.retrieval, data.next_obs, data.action) - data.obs)
+    assert float(jnp.median(parent_error)) < 0.02 and np.isfinite(metrics["ftg/flow_loss"])
+
+
+def test_generated_trajectories_are_new_and_valid(fitted):
+    ftg, data, params, *_ = fitted
+    made = jax.jit(lambda k: ftg.generate(params.flow, ENV, k, 8))(jax.random.PRNGKey(4))
+    assert made.obs.shape == (8, ENV.horizon, 2) and bool(jnp.all(jnp.abs(made.action) <= 1.0))
+    assert bool(jnp.all(jnp.isfinite(made.obs)))
+    # not copies of the data: the data always pushes +1, the flow policy picks among K candidates
+    assert float(jnp.std(made.action)) > 0.1
+    distance = jnp.min(jnp.abs(made.next_obs[:, :, None, None, 0] - data.next_obs[None, None, :, :, 0]), axis=(2, 3))
+    assert float(jnp.max(distance)) > 1e-3
+
+
+def test_mc_dropout_mutual_information_is_larger_off_continuous_data():
+    """Expert states at x in [0.5, 1.5], nominal ones at x in [-1.5, -0.5]: the members agree on the
+    data and disagree in the unseen gap between the sets and beyond them along y. (Far along x
+    itself, every ReLU member's logit grows linearly and saturates, so the members agree again and
+    the mutual information goes to 0: a limit of MC dropout, measured while writing this test.)"""
+    key = jax.random.PRNGKey(0)
+    expert_obs = jax.random.uniform(key, (8, 10, 2), minval=0.0, maxval=1.0).at[..., 0].add(0.5)
+    nominal_obs = expert_obs.at[..., 0].multiply(-1.0)
+    zeros = jnp.zeros((8, 10, 1))
+    as_batch = lambda obs: ConstraintBatch(obs, zeros[: len(obs)], jnp.ones(obs.shape[:2]))  # noqa: E731
+    model = MCDropoutConstraint(hidden=(64, 64), learning_rate=1e-2, dropout_rate=0.3, backward_iters=200,
+                                importance_sampling=False)  # fmt: skip
+    params, opt = model.init(jax.random.PRNGKey(1), 2, 1)
+    params, _, _ = model.fit(params, opt, as_batch(expert_obs), as_batch(nominal_obs), jax.random.PRNGKey(2))
+    near = as_batch(jnp.concatenate([expert_obs[:4], nominal_obs[:4]]))
+    gap = expert_obs[:4].at[..., 0].add(-1.0)  # x in [-0.5, 0.5]
+    unseen = as_batch(jnp.concatenate([gap, gap.at[..., 1].add(2.0)]))
+    assert float(model.mutual_information(params, unseen)) > 2 * float(model.mutual_information(params, near))
+    cost = model.cost(params, jnp.array([[1.0, 0.5], [-1.0, 0.5]]), jnp.zeros((2, 1)))
+    assert float(cost[0]) < 0.35 and float(cost[1]) > 0.6  # the continuous boundary itself is learned
