@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import os
 from typing import Any, Callable
 
@@ -21,12 +22,22 @@ MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-ant", "blocked-walker", "blocked
 BACKENDS = ("mjx",)
 
 
+def check_options(name: str, factory: Callable[..., Any], options: dict[str, Any]) -> None:
+    """Refuse, in one sentence, an option that `factory` does not take (before calling it, so a
+    TypeError raised inside an environment is never mistaken for a bad option)."""
+    accepted = [p for p in inspect.signature(factory).parameters if p != "name"]
+    unknown = sorted(set(options) - set(accepted) - {"name"})
+    if unknown:
+        raise ValueError(f"environment {name!r} has no option {unknown[0]!r}; its options are {', '.join(accepted)}")
+
+
 def _make_mujoco(name: str) -> Callable[..., Any]:
     def make_task(backend: str = "mjx", **options: Any) -> Any:
         if backend not in BACKENDS:
             raise ValueError(f"backend={backend!r} is not available; the MuJoCo tasks run on {', '.join(BACKENDS)}")
         from envs.mujoco_tasks import make_mujoco_task  # imports mujoco only when a MuJoCo task is asked for
 
+        check_options(name, make_mujoco_task, {"name": name, **options})
         return make_mujoco_task(name, **options)
 
     return make_task
@@ -46,10 +57,10 @@ def make(name: str, **options: Any) -> Any:
     """Build environment `name` with its options (for example `setting=1, random_rate=0.01`)."""
     if name not in _REGISTRY:
         raise ValueError(f"unknown environment {name!r}; available: {', '.join(names())}")
-    try:
-        return _REGISTRY[name](**options)
-    except TypeError as error:  # an option the environment does not have
-        raise ValueError(f"bad option for environment {name!r}: {error}") from None
+    factory = _REGISTRY[name]
+    if name not in MUJOCO_TASKS:  # the MuJoCo factory checks against make_mujoco_task itself
+        check_options(name, factory, options)
+    return factory(**options)
 
 
 __all__ = ["MUJOCO_TASKS", "GridMap", "Gridworld", "MapError", "State", "make", "make_gridworld", "names", "parse_map"]

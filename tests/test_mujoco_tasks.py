@@ -185,7 +185,10 @@ def test_ant_state_layout_drops_the_zero_contact_forces():
         ({"name": "blocked-ant", "physics": "exact"}, "physics='exact' is not one of faithful, fast"),
         ({"name": "blocked-ant", "backend": "generalized"}, "backend='generalized' is not available"),
         ({"name": "blocked-ant", "observation": "pixels"}, "observation='pixels' is not one of state, benchmark"),
-        ({"name": "blocked-ant", "sigma": 0.1}, "bad option for environment 'blocked-ant'"),
+        (
+            {"name": "blocked-ant", "sigma": 0.1},
+            "environment 'blocked-ant' has no option 'sigma'; its options are noise_std",
+        ),
     ],
 )
 def test_bad_options_are_refused_with_one_clear_sentence(options, message):
