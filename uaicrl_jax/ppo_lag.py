@@ -5,8 +5,9 @@ auto-reset, fit the observation statistics (and, with `normalize_returns`, scale
 the running std of their discounted returns, as the authors' VecNormalize), compute truncation-aware
 GAE of the reward and of the cost, run `epochs` x `minibatches` clipped-surrogate steps on
 A_r - nu A_c (standardised per minibatch), then move the multiplier nu on the rollout's mean
-per-step raw cost against the budget. The metrics also report the last finished training episode of every
-env (return, feasible return, true-cost violation): the paper's training curves at no extra rollout.
+per-step raw cost against the budget. The metrics also report the last finished training episode
+of every env (return, feasible return, true-cost violation): the paper's training curves at no
+extra rollout.
 
 The cost critic is a scalar value (PPO-Lag; regressed on the cost GAE returns) or N quantiles of
 the cost return Z(s) (DLPO; spline or plain head, regressed by quantile-Huber on the one-step

@@ -119,6 +119,16 @@ def bench_env(
     return result
 
 
+def emit_json(result: dict[str, Any], out: str | None) -> None:
+    """The whole result as indented JSON, to the file `out` or to stdout."""
+    text = json.dumps(result, indent=2)
+    if out:
+        with open(out, "w") as handle:
+            handle.write(text + "\n")
+    else:
+        print(text)
+
+
 def print_env_result(result: dict[str, Any], out: str | None) -> None:
     """One summary line per measured env, and the whole result as JSON (to `out` or stdout)."""
     device = result["device"]["device_kind"]
@@ -132,12 +142,7 @@ def print_env_result(result: dict[str, Any], out: str | None) -> None:
             f"compile {numbers['compile_s']:.1f} s, run {numbers['run_s']:.2f} s)",
             flush=True,
         )
-    text = json.dumps(result, indent=2)
-    if out:
-        with open(out, "w") as handle:
-            handle.write(text + "\n")
-    else:
-        print(text)
+    emit_json(result, out)
 
 
 def replicate_for_pmap(tree, devices):
@@ -237,9 +242,4 @@ def print_train_result(result: dict[str, Any], out: str | None) -> None:
     if "brax_ppo" in result:
         brax = result["brax_ppo"]
         print(f"brax ppo on {result['env']}: {brax['env_steps_per_s']:,.0f} env steps/s (its training/sps)")
-    text = json.dumps(result, indent=2)
-    if out:
-        with open(out, "w") as handle:
-            handle.write(text + "\n")
-    else:
-        print(text)
+    emit_json(result, out)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 from pathlib import Path
 
@@ -123,8 +124,6 @@ def run_bench(args: argparse.Namespace) -> None:
 
 def stored_config_class(out: Path) -> type:
     """The config class a run directory was made with (a forward run's config has a `ppo` section)."""
-    import json
-
     path = out / "config.json"
     if path.is_file() and "ppo" in json.loads(path.read_text()).get("config", {}):
         return ForwardConfig
@@ -181,9 +180,8 @@ def continuous_expert(args: argparse.Namespace, episodes: int) -> tuple[dict, di
     """Demonstrations from --policy RUN, or from a PPO-Lag preset run trained next to --out first."""
     from uaicrl_jax.runner import forward
 
-    run_dir = (
-        Path(args.policy) if args.policy else Path(args.out).with_suffix("").with_name(Path(args.out).stem + "-ppo-lag")
-    )
+    out = Path(args.out)
+    run_dir = Path(args.policy) if args.policy else out.with_name(out.stem + "-ppo-lag")
     if not args.policy:
         resume = (run_dir / "config.json").is_file()
         pairs = [f"seeds={args.seed}", f"out={run_dir}", f"resume={resume}", f"env.noise_mode={args.noise_mode}"]
