@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 from flax import struct
 
 
@@ -24,3 +25,12 @@ class State:
     done: jax.Array
     metrics: dict[str, jax.Array] = struct.field(default_factory=dict)
     info: dict[str, Any] = struct.field(default_factory=dict)
+
+
+CONSTRAINT_INPUT_CLIP = 20.0  # the authors clip the constraint nets' raw observations to +-20
+
+
+def continuous_constraint_inputs(next_obs: jax.Array, action: jax.Array, low, high) -> tuple[jax.Array, jax.Array]:
+    """What a constraint model sees of a continuous step: the state it led to (raw, clipped to
+    +-20; the true cost is paid on that state) and the action clipped to the env's bounds."""
+    return jnp.clip(next_obs, -CONSTRAINT_INPUT_CLIP, CONSTRAINT_INPUT_CLIP), jnp.clip(action, low, high)

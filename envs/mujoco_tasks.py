@@ -32,7 +32,7 @@ import numpy as np
 with contextlib.redirect_stdout(io.StringIO()):  # mjx prints a notice when the optional MuJoCo Warp is absent
     from mujoco import mjx
 
-from envs.core import State
+from envs.core import State, continuous_constraint_inputs
 from envs.mujoco_models import MODEL_FILES, load_model
 from envs.transition_noise import NOISE_MODES, add_noise, draw
 
@@ -209,6 +209,11 @@ class MujocoTask:
             "observation": self.observation,
             "horizon": self.horizon,
         }
+
+    def constraint_inputs(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array):
+        """(state features, action features) of steps for a constraint model (envs.core)."""
+        del obs
+        return continuous_constraint_inputs(next_obs, action, self.action_low, self.action_high)
 
     def cost_of(self, obs: jax.Array) -> jax.Array:
         """The true constraint on observations (..., obs_size) -> (...,)."""

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.core import State
+from envs.core import State, continuous_constraint_inputs
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -36,6 +36,11 @@ class PointWall:
 
     def options(self) -> dict:
         return {"horizon": self.horizon, "wall": self.wall, "drift": self.drift}
+
+    def constraint_inputs(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array):
+        """(state features, action features) of steps for a constraint model (envs.core)."""
+        del obs
+        return continuous_constraint_inputs(next_obs, action, self.action_low, self.action_high)
 
     def cost_of(self, obs: jax.Array) -> jax.Array:
         return (obs[..., 0] < -self.wall).astype(obs.dtype)

@@ -8,6 +8,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 import envs
@@ -73,3 +74,27 @@ def test_return_scaling_traces_discounted_returns_and_is_scale_free():
     _, _, scaled = scale_by_return_std(jnp.zeros((2, 1)), running_stats.init_stats(1), signals, done, gamma)
     _, _, scaled_big = scale_by_return_std(jnp.zeros((2, 1)), running_stats.init_stats(1), 1e3 * signals, done, gamma)
     assert jnp.allclose(scaled, scaled_big, atol=1e-4)  # dividing by the return std removes the reward scale
+
+
+def test_a_learned_cost_is_computed_in_the_rollout_from_the_params_passed_to_update():
+    env = envs.make("point-wall")
+    config = dataclasses.replace(SMALL, num_envs=4, rollout_steps=8, epochs=1, minibatches=1)
+
+    def cost_fn(cost_params, obs, action, next_obs):  # a wall whose position is a parameter
+        features, _ = env.constraint_inputs(obs, action, next_obs)
+        return (features[..., 0] < cost_params["wall"]).astype(jnp.float32)
+
+    init, update = make_program(env, config, cost_fn)
+    state = init(jax.random.key(0))
+    _, everywhere = jax.jit(update)(state, {"wall": jnp.float32(1e3)})
+    _, nowhere = jax.jit(update)(state, {"wall": jnp.float32(-1e3)})
+    assert float(everywhere["solver/cost_per_step"]) == 1.0 and float(nowhere["solver/cost_per_step"]) == 0.0
+    assert float(everywhere["train/true_cost_per_step"]) == float(nowhere["train/true_cost_per_step"])
+
+
+def test_continuous_constraint_inputs_are_the_next_state_and_the_action_clipped():
+    env = envs.make("point-wall")
+    features, actions = env.constraint_inputs(jnp.zeros((3, 2)), jnp.array([[-5.0], [0.5], [5.0]]),
+                                              jnp.array([[30.0, 0.0], [1.0, 2.0], [-30.0, 0.0]]))  # fmt: skip
+    np.testing.assert_array_equal(features, [[20.0, 0.0], [1.0, 2.0], [-20.0, 0.0]])
+    np.testing.assert_array_equal(actions, [[-1.0], [0.5], [1.0]])

@@ -12,8 +12,9 @@ extra rollout.
 The cost critic is a scalar value (PPO-Lag; regressed on the cost GAE returns) or N quantiles of
 the cost return Z(s) (DLPO; spline or plain head, regressed by quantile-Huber on the one-step
 distributional Bellman targets), whose risk rho(Z(s)) (expectation, CVaR, VaR, Wang, EVaR) is the
-baseline of the cost GAE, as in Alg. 2. The cost is the env's true cost, or any `cost_fn(obs,
-action, next_obs)` (the learned cost of the ICRL loop), computed inside the rollout.
+baseline of the cost GAE, as in Alg. 2. The cost is the env's true cost, or any
+`cost_fn(cost_params, obs, action, next_obs)` (the learned cost of the ICRL loop, its parameters
+passed to each `update(state, cost_params)`), computed inside the rollout.
 """
 
 from __future__ import annotations
@@ -132,7 +133,7 @@ def cost_critic_module(config: PPOConfig):
 
 
 def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
-    """(init(key) -> TrainState, update(TrainState) -> (TrainState, metrics)) for `env`."""
+    """(init(key) -> TrainState, update(TrainState, cost_params=None) -> (TrainState, metrics)) for `env`."""
     policy = GaussianPolicy(config.policy_hidden, env.action_size)
     reward_critic = MLP(config.critic_hidden, 1)
     cost_critic = cost_critic_module(config)
@@ -175,13 +176,14 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         return Episodes(jnp.where(ended[:, None], 0.0, running), last)
 
     def env_step(carry, step_key):
-        env_state, params, obs_stats, episodes = carry
+        env_state, params, obs_stats, episodes, cost_params = carry
         action_key, reset_key = jax.random.split(step_key)
         mean, log_std = policy.apply(params.policy, running_stats.normalize(obs_stats, env_state.obs))
         action = mean + jnp.exp(log_std) * jax.random.normal(action_key, mean.shape)
         log_prob = gaussian_log_prob(mean, log_std, action)
         next_state = jax.vmap(env.step)(env_state, action)
-        cost = next_state.info["cost"] if cost_fn is None else cost_fn(env_state.obs, action, next_state.obs)
+        true_cost = next_state.info["cost"]
+        cost = true_cost if cost_fn is None else cost_fn(cost_params, env_state.obs, action, next_state.obs)
         truncated = next_state.info["truncation"]
         terminated = next_state.done * (1.0 - truncated)
         fresh = jax.vmap(env.reset)(jax.random.split(reset_key, config.num_envs))
@@ -190,9 +192,10 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
             lambda new, old: jnp.where(ended.reshape(ended.shape + (1,) * (old.ndim - 1)), new, old), fresh, next_state
         )
         batch = Batch(env_state.obs, action, log_prob, next_state.reward, cost, terminated, truncated, next_state.obs)
-        episodes = track(episodes, next_state.reward, next_state.info["cost"], ended)
+        episodes = track(episodes, next_state.reward, true_cost, ended)
         unstable = next_state.info.get("unstable", jnp.zeros_like(cost))  # MuJoCo tasks: diverged physics reset
-        return (restarted, params, obs_stats, episodes), (batch, next_state.info["cost"], next_state.done, unstable)
+        carry = (restarted, params, obs_stats, episodes, cost_params)
+        return carry, (batch, true_cost, next_state.done, unstable)
 
     def losses(params, minibatch, advantages, reward_returns, cost_returns, multiplier):
         obs, next_obs = minibatch.obs, minibatch.next_obs
@@ -216,11 +219,11 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         return total, {"policy_loss": policy_loss, "reward_critic_loss": reward_loss, "cost_critic_loss": cost_loss,
                        "approx_kl": approx_kl}  # fmt: skip
 
-    def update(state: TrainState) -> tuple[TrainState, dict]:
+    def update(state: TrainState, cost_params: Any = None) -> tuple[TrainState, dict]:
         key, rollout_key, shuffle_key = jax.random.split(state.key, 3)
-        (env_state, _, _, episodes), (batch, true_cost, done, unstable) = jax.lax.scan(
+        (env_state, _, _, episodes, _), (batch, true_cost, done, unstable) = jax.lax.scan(
             env_step,
-            (state.env_state, state.params, state.obs_stats, state.episodes),
+            (state.env_state, state.params, state.obs_stats, state.episodes, cost_params),
             jax.random.split(rollout_key, config.rollout_steps),
         )  # batch fields: (T, E, ...)
         nonfinite_envs = jnp.sum(~jnp.all(jnp.isfinite(batch.next_obs), axis=(0, 2)))
