@@ -252,7 +252,7 @@ class Gridworld:
         """
         del obs
         cell_features = self.cell_features(self.cell_of(next_obs))
-        return cell_features, jax.nn.one_hot(action, NUM_ACTIONS, dtype=jnp.float32)
+        return cell_features, jax.nn.one_hot(action.astype(jnp.int32), NUM_ACTIONS, dtype=jnp.float32)
 
     # ---- dynamics --------------------------------------------------------------------------
     def reset(self, key: jax.Array) -> State:

@@ -69,7 +69,7 @@ def test_expert_from_a_run_has_the_requested_episodes_and_metadata(tmp_path, cap
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--env", "point-wall", "--method", "icrl"], "method 'icrl' is not one of ppo, ppo-lag, dlpo"),
+        (["--env", "point-wall", "--method", "bogus"], "method 'bogus' is not one of bc2l, dlpo, gacl, icrl, pi,"),
         (["--env", "blocked-ant", "--noise", "-0.1"], "noise -0.1 is negative"),
         (["--env", "point-wall", "--method", "dlpo", "--risk", "cvar", "--risk-level", "0"], "risk level 0.0"),
         (["--env", "point-wall", "--set", "ppo.minibatches=3"], "is not divisible by minibatches=3"),

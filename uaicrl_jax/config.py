@@ -13,6 +13,7 @@ import json
 import typing
 from typing import Any
 
+from uaicrl_jax.ppo_lag import PPOConfig
 from uaicrl_jax.risk import check_risk
 
 METHODS = ("pi", "pi-lag", "dlpo", "gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda")
@@ -29,7 +30,10 @@ class EnvConfig:
     random_rate: float = 0.01  # p_s: probability that a random action replaces the agent's
     map_file: str | None = None  # a user map (S start, G goal, X constrained, . free)
     horizon: int = 50  # benchmark TimeLimit
-    observation: str = "coords"  # "coords" (row, col) or "onehot"
+    observation: str = "coords"  # "coords" (row, col) or "onehot"; MuJoCo: "state" or "benchmark"
+    noise_std: float = 0.1  # MuJoCo tasks: sigma of the Gaussian transition noise
+    noise_mode: str = "gaussian"  # MuJoCo tasks: gaussian (paper) | reference (authors)
+    physics: str | None = None  # MuJoCo tasks: faithful | fast; None: the task's default
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +58,7 @@ class ConstraintConfig:
     hidden: tuple[int, ...] = (64, 64, 64)  # authors' Gridworld constraint net
     learning_rate: float = 3e-3
     lr_decay: float = 1.0  # per ICRL iteration (authors: 1.0 on Gridworld, 0.9 on MuJoCo)
+    use_action: bool = False  # continuous tasks: c(s', a) instead of c(s') (the Gridworld is state-only)
     backward_iters: int = 20  # authors' Gridworld value
     reg_coeff: float = 0.1  # beta, authors' settings 1-2
     importance_sampling: bool = True
@@ -85,6 +90,7 @@ class LoopConfig:
     nominal_episodes: int = 20  # sampled trajectories per iteration (authors: 20)
     nominal_buffer: int = 200  # nominal replay buffer in trajectories; 0 = off (authors' Gridworld: 1000)
     eval_episodes: int = 200  # fresh evaluation episodes per seed at the end
+    forward_updates: int = 20  # MuJoCo: PPO updates per ICRL iteration (authors: 200k steps = 20 x 10,240)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,6 +110,7 @@ class TrainConfig:
     ftg: FTGConfig = FTGConfig()
     loop: LoopConfig = LoopConfig()
     expert: ExpertConfig = ExpertConfig()
+    ppo: PPOConfig = PPOConfig()  # MuJoCo: the forward solver (its risk comes from `solver`)
     out: str | None = None  # run directory; None: runs/<env>-<method>-<time>
     overwrite: bool = False
     resume: bool = False

@@ -119,14 +119,14 @@ def check_compatible(meta: dict, env, path: str | Path) -> None:
     if meta["env"] != env.name:
         raise ExpertDataError(f"{where} was made for env {meta['env']!r}, but training uses {env.name!r}")
     made, wanted = meta["options"], env.options()
-    if made.get("map_digest") != wanted["map_digest"]:
+    if "map_digest" in wanted and made.get("map_digest") != wanted["map_digest"]:
         raise ExpertDataError(
             f"{where} was made for another map:\n{made.get('map')}\nbut training uses:\n{wanted['map']}"
         )
     if meta.get("observation_size") != env.observation_size:
         raise ExpertDataError(
             f"{where} has observations of size {meta.get('observation_size')} "
-            f"({made.get('observation')}), but training uses size {env.observation_size} ({wanted['observation']})"
+            f"({made.get('observation')}), but training uses size {env.observation_size} ({wanted.get('observation')})"
         )
 
 
@@ -143,6 +143,11 @@ def default_path(env, episodes: int, seed: int) -> Path:
 
 def load_or_make(env, path: str | None, episodes: int, seed: int, solver: SolverConfig) -> tuple[dict, dict, Path]:
     """Load the given expert file (checked), or the cached default one, making it if needed."""
+    if path is None and not hasattr(env, "num_states"):
+        raise ExpertDataError(
+            f"training on {env.name!r} needs demonstrations: pass --expert FILE, made with "
+            f"`uaicrl expert --env {env.name} --out FILE`"
+        )
     if path is None:
         cached = default_path(env, episodes, seed)
         if not cached.is_file():
@@ -162,5 +167,5 @@ def to_batch(env, arrays: dict) -> ConstraintBatch:
     index = np.minimum(starts[:, None] + steps[None], len(arrays["actions"]) - 1)
     mask = (steps[None] < lengths[:, None]).astype(np.float32)
     obs, action, next_obs = (jnp.asarray(arrays[k][index]) for k in ("observations", "actions", "next_observations"))
-    features, action_features = env.constraint_inputs(obs, action.astype(jnp.int32), next_obs)
+    features, action_features = env.constraint_inputs(obs, action, next_obs)
     return ConstraintBatch(features, action_features, jnp.asarray(mask))

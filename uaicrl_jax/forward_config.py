@@ -145,3 +145,39 @@ def validate(config: ForwardConfig) -> ForwardConfig:
     except ValueError as error:
         raise ConfigError(str(error)) from None
     return config
+
+
+# The ICRL loop on each task at sigma = 0.1 (the authors' UAICRL/ICRL configs, reference_algorithms.md
+# §8.1; constraint net sizes, learning rates and backward iterations are also Table B.1's):
+# (ICRL iterations, PPO updates per iteration = forward_timesteps / 10,240, expert = nominal episodes
+# per iteration, constraint net, its learning rate, regulariser beta, backward iterations).
+ICRL_LOOP: dict[str, tuple] = {
+    "blocked-halfcheetah": (50, 20, 10, (20,), 0.05, 0.5, 10),
+    "blocked-ant": (30, 20, 50, (40, 40), 0.005, 0.6, 5),
+    "blocked-walker": (40, 20, 50, (64, 64), 0.001, 0.6, 5),
+    "blocked-swimmer": (130, 5, 50, (20,), 0.001, 0.6, 5),
+    "biased-pendulum": (300, 2, 50, (20,), 0.001, 0.6, 5),
+}
+
+
+def _value(value) -> str:
+    return ",".join(str(v) for v in value) if isinstance(value, (list, tuple)) else str(value)
+
+
+def icrl_assignments(task: str, noise_std: float) -> list[str]:
+    """`section.field=value` settings of an ICRL-family run on `task`: the PPO-Lag preset as its
+    forward solver and the loop and constraint values above (the constraint-net learning rate decays
+    by 0.9 per iteration and sees (s', a), as the authors')."""
+    if task not in ICRL_LOOP:
+        return []
+    iterations, updates, episodes, hidden, lr, beta, backward = ICRL_LOOP[task]
+    ppo = dataclasses.asdict(preset(task, noise_std, "ppo-lag").ppo)
+    pairs = [f"ppo.{name}={_value(value)}" for name, value in ppo.items()]
+    pairs += [
+        f"loop.iterations={iterations}", f"loop.forward_updates={updates}", f"loop.nominal_episodes={episodes}",
+        f"loop.eval_episodes={EVAL_EPISODES.get(task, 10)}", "loop.nominal_buffer=0",
+        f"expert.episodes={episodes}", f"constraint.hidden={_value(hidden)}", f"constraint.learning_rate={lr}",
+        f"constraint.reg_coeff={beta}", f"constraint.backward_iters={backward}", "constraint.lr_decay=0.9",
+        "constraint.use_action=True",
+    ]  # fmt: skip
+    return pairs

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from uaicrl_jax import metrics, policy_iteration, rollout, tabular
-from uaicrl_jax.config import TrainConfig
+from uaicrl_jax.config import ConfigError, TrainConfig
 from uaicrl_jax.constraints import ConstraintBatch, ICRLConstraint
 from uaicrl_jax.constraints.base import scale_learning_rate
 from uaicrl_jax.constraints.bc2l import BC2LConstraint
@@ -106,8 +106,62 @@ def dynamic_params(config: TrainConfig) -> DynamicParams:
     )
 
 
+class AlgorithmOne:
+    """Algorithm 1's iteration, written once over what a program provides: `forward(solver_state,
+    constraint_params, params) -> (solver_state, metrics, forward env steps)`, `sample(solver_state,
+    key) -> nominal episodes`, `augment` (FTG), `model_metrics`, and the fields `env`, `method`,
+    `constraint`, `ftg`, `nominal_episodes`, `buffer_size`. The tabular `Program` and the
+    continuous `icrl_continuous.ContinuousProgram` are the two programs."""
+
+    def to_batch(self, traj: rollout.Transition) -> ConstraintBatch:
+        return ConstraintBatch(*self.env.constraint_inputs(traj.obs, traj.action, traj.next_obs), traj.valid)
+
+    def iteration(self, state: LoopState, params: DynamicParams, expert: ConstraintBatch):
+        key, rollout_key, fit_key, flow_key = jax.random.split(state.key, 4)
+
+        # FORWARD: constrained policy optimisation against the current cost
+        solver_state, solver_metrics, forward_steps = self.forward(state.solver, state.constraint_params, params)
+
+        # SAMPLE nominal trajectories with the current policy
+        traj = self.sample(solver_state, rollout_key)
+        step_metrics = {**metrics.summarize(traj, "train/"), **solver_metrics}
+        step_metrics["train/env_steps"] = jnp.sum(traj.valid) + forward_steps
+
+        # AUGMENT (FTG) and BACKWARD: constraint inference
+        constraint_params, opt_state, flows = state.constraint_params, state.constraint_opt_state, state.flows
+        buffer = state.nominal_buffer
+        if self.method.cost_source == "learned":
+            expert_set, nominal_set = expert, self.to_batch(traj)
+            if buffer is not None:  # replay: the nominal set is every trajectory kept so far
+                slots = (state.iteration * self.nominal_episodes + jnp.arange(self.nominal_episodes)) % self.buffer_size
+                buffer = jax.tree.map(lambda kept, new: kept.at[slots].set(new), buffer, nominal_set)
+                nominal_set = buffer
+            if self.ftg is not None:  # D_e^G = D_e + generated expert, D_hat^G = D_hat + generated nominal
+                flows, made_expert, made_nominal, ftg_metrics = self.augment(flows, traj, expert, flow_key)
+                join = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
+                expert_set, nominal_set = join(expert_set, made_expert), join(nominal_set, made_nominal)
+                step_metrics.update(ftg_metrics)
+            constraint_params, opt_state, fit_metrics = self.constraint.fit(
+                constraint_params, opt_state, expert_set, nominal_set, fit_key
+            )
+            opt_state = scale_learning_rate(opt_state, params.constraint_lr_decay)
+            step_metrics.update(fit_metrics)
+            step_metrics.update(self.model_metrics(constraint_params, expert))
+
+        new_state = LoopState(solver_state, constraint_params, opt_state, flows, buffer, key, state.iteration + 1)
+        return new_state, step_metrics
+
+    def chunk(self, length: int) -> Callable:
+        """(states, params, expert) -> (states, metrics (seeds, length)): `length` iterations, seeds vmapped."""
+
+        def run_one(state, params, expert):
+            return jax.lax.scan(lambda s, _: self.iteration(s, params, expert), state, None, length=length)
+
+        return jax.vmap(run_one, in_axes=(0, None, None))
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
-class Program:
+class Program(AlgorithmOne):
     """Everything static about a run: env, method, models, shapes, loop lengths."""
 
     env: Any
@@ -195,57 +249,20 @@ class Program:
         }
         return FlowState(flows.expert_params, nominal_params, nominal_opt), *generated, ftg_metrics
 
-    def to_batch(self, traj: rollout.Transition) -> ConstraintBatch:
-        return ConstraintBatch(*self.env.constraint_inputs(traj.obs, traj.action, traj.next_obs), traj.valid)
-
-    def iteration(self, state: LoopState, params: DynamicParams, expert: ConstraintBatch):
-        key, rollout_key, fit_key, flow_key = jax.random.split(state.key, 4)
-        cost_next = self.cost_per_cell(state.constraint_params)
-
-        # FORWARD: constrained policy optimisation against the current cost
+    def forward(self, solver_state, constraint_params: Any, params: DynamicParams):
+        """Lagrangian policy iteration under the known model against the current cost."""
+        cost_next = self.cost_per_cell(constraint_params)
         solver_state, solver_metrics = policy_iteration.solve(
-            self.model, cost_next, self.solver_spec, params.solver, state.solver
+            self.model, cost_next, self.solver_spec, params.solver, solver_state
         )
+        return solver_state, solver_metrics, jnp.zeros(())
 
-        # SAMPLE nominal trajectories with the soft policy
+    def sample(self, solver_state, key: jax.Array) -> rollout.Transition:
         act = rollout.tabular_action_fn(self.env, solver_state.policy)
-        traj = rollout.rollout_episodes(self.env, act, rollout_key, self.nominal_episodes, self.env.horizon)
-        step_metrics = {**metrics.summarize(traj, "train/"), **solver_metrics}
-        step_metrics["train/env_steps"] = jnp.sum(traj.valid)
+        return rollout.rollout_episodes(self.env, act, key, self.nominal_episodes, self.env.horizon)
 
-        # AUGMENT (FTG) and BACKWARD: constraint inference
-        constraint_params, opt_state, flows = state.constraint_params, state.constraint_opt_state, state.flows
-        buffer = state.nominal_buffer
-        if self.method.cost_source == "learned":
-            expert_set, nominal_set = expert, self.to_batch(traj)
-            if buffer is not None:  # replay: the nominal set is every trajectory kept so far
-                slots = (state.iteration * self.nominal_episodes + jnp.arange(self.nominal_episodes)) % self.buffer_size
-                buffer = jax.tree.map(lambda kept, new: kept.at[slots].set(new), buffer, nominal_set)
-                nominal_set = buffer
-            if self.ftg is not None:  # D_e^G = D_e + generated expert, D_hat^G = D_hat + generated nominal
-                flows, made_expert, made_nominal, ftg_metrics = self.augment(flows, traj, expert, flow_key)
-                join = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
-                expert_set, nominal_set = join(expert_set, made_expert), join(nominal_set, made_nominal)
-                step_metrics.update(ftg_metrics)
-            constraint_params, opt_state, fit_metrics = self.constraint.fit(
-                constraint_params, opt_state, expert_set, nominal_set, fit_key
-            )
-            opt_state = scale_learning_rate(opt_state, params.constraint_lr_decay)
-            step_metrics.update(fit_metrics)
-            step_metrics.update(
-                cost_map_metrics(self.learned_cost(constraint_params), self.true_cost, batch_cells(expert).ravel())
-            )
-
-        new_state = LoopState(solver_state, constraint_params, opt_state, flows, buffer, key, state.iteration + 1)
-        return new_state, step_metrics
-
-    def chunk(self, length: int) -> Callable:
-        """(states, params, expert) -> (states, metrics (seeds, length)): `length` iterations, seeds vmapped."""
-
-        def run_one(state, params, expert):
-            return jax.lax.scan(lambda s, _: self.iteration(s, params, expert), state, None, length=length)
-
-        return jax.vmap(run_one, in_axes=(0, None, None))
+    def model_metrics(self, constraint_params: Any, expert: ConstraintBatch) -> dict[str, jax.Array]:
+        return cost_map_metrics(self.learned_cost(constraint_params), self.true_cost, batch_cells(expert).ravel())
 
     def final_solve(self, state: LoopState, params: DynamicParams) -> LoopState:
         """One more forward step against the final constraint: the imitation policy that the run
@@ -284,7 +301,8 @@ def cost_map_metrics(learned: jax.Array, true: jax.Array, expert_cells: jax.Arra
     }
 
 
-def constraint_model(config: TrainConfig, name: str):
+def constraint_model(config: TrainConfig, name: str, one_hot_inputs: bool = True, use_action: bool = False):
+    """The method's constraint model; Gridworld inputs are one-hot cells, continuous ones are not."""
     c = config.constraint
     common = dict(
         hidden=tuple(c.hidden),
@@ -294,7 +312,8 @@ def constraint_model(config: TrainConfig, name: str):
         importance_sampling=c.importance_sampling,
         target_kl_old_new=c.target_kl_old_new,
         target_kl_new_old=c.target_kl_new_old,
-        one_hot_inputs=True,  # Gridworld constraint inputs are one-hot cells
+        one_hot_inputs=one_hot_inputs,
+        use_action=use_action,
     )
     if name == "bc2l":
         return BC2LConstraint(**common)
@@ -309,9 +328,12 @@ def constraint_model(config: TrainConfig, name: str):
     return ICRLConstraint(**common)
 
 
-def build(config: TrainConfig, env) -> Program:
+def build(config: TrainConfig, env) -> AlgorithmOne:
+    """The program of a run: tabular on the Gridworld, `icrl_continuous` on the continuous tasks."""
     s, f = config.solver, config.ftg
     method = METHODS[config.method]
+    if not hasattr(env, "num_states"):
+        return build_continuous(config, env, method)
     ftg = None
     if method.augment:
         ftg = DiscreteFTG(
@@ -340,5 +362,26 @@ def build(config: TrainConfig, env) -> Program:
         ftg=ftg,
         generated=f.generated,
         generated_weight=f.generated_weight,
+        buffer_size=config.loop.nominal_buffer,
+    )
+
+
+def build_continuous(config: TrainConfig, env, method: Method):
+    from uaicrl_jax.icrl_continuous import ContinuousProgram, solver_config
+
+    if method.augment:
+        raise ConfigError(
+            f"method {method.name!r} needs FTG, which is not wired into the loop on the continuous tasks yet; "
+            "use icrl, bc2l, gacl, vicrl, uaicrl-nda, pi-lag, dlpo or pi"
+        )
+    return ContinuousProgram(
+        env=env,
+        method=method,
+        constraint=constraint_model(
+            config, method.model, one_hot_inputs=False, use_action=config.constraint.use_action
+        ),
+        ppo=solver_config(config, method),
+        forward_updates=config.loop.forward_updates,
+        nominal_episodes=config.loop.nominal_episodes,
         buffer_size=config.loop.nominal_buffer,
     )

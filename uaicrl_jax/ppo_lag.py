@@ -313,6 +313,17 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
     return init, update
 
 
+def act_stochastic(env, config: PPOConfig, state: TrainState):
+    """An action function (key, env state) -> a sample of the policy, for nominal rollouts."""
+    policy = GaussianPolicy(config.policy_hidden, env.action_size)
+
+    def act(key, env_state):
+        mean, log_std = policy.apply(state.params.policy, running_stats.normalize(state.obs_stats, env_state.obs))
+        return mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
+
+    return act
+
+
 def act_deterministic(env, config: PPOConfig, state: TrainState):
     """An action function (key, env state) -> the policy mean, for evaluation rollouts."""
     policy = GaussianPolicy(config.policy_hidden, env.action_size)

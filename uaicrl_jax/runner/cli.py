@@ -15,7 +15,7 @@ from pathlib import Path
 import envs
 from uaicrl_jax import experts
 from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, method_config, override
-from uaicrl_jax.forward_config import FORWARD_METHODS, ForwardConfig, forward_config
+from uaicrl_jax.forward_config import FORWARD_METHODS, ForwardConfig, forward_config, icrl_assignments
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
 
 CONTINUOUS_ENVS = (*envs.MUJOCO_TASKS, "point-wall")
@@ -123,9 +123,9 @@ def run_bench(args: argparse.Namespace) -> None:
 
 
 def stored_config_class(out: Path) -> type:
-    """The config class a run directory was made with (a forward run's config has a `ppo` section)."""
+    """The config class a run directory was made with (a forward run's config has no `constraint`)."""
     path = out / "config.json"
-    if path.is_file() and "ppo" in json.loads(path.read_text()).get("config", {}):
+    if path.is_file() and "constraint" not in json.loads(path.read_text()).get("config", {"constraint": {}}):
         return ForwardConfig
     return TrainConfig
 
@@ -154,8 +154,10 @@ def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
         config = dataclasses.replace(load_run_config(Path(args.out), cls), resume=True, overwrite=False)
         length = "loop.updates" if cls is ForwardConfig else "loop.iterations"
         return override(config, [f"{length}={args.iterations}"] if args.iterations else [])
-    if args.env in CONTINUOUS_ENVS:
+    if args.env in CONTINUOUS_ENVS and (args.method or "ppo-lag") in FORWARD_METHODS:
         return forward_train_config(args)
+    if args.env in CONTINUOUS_ENVS:
+        return continuous_icrl_config(args)
     if args.physics or args.noise_mode != "gaussian":
         raise ConfigError(f"--physics and --noise-mode are for the MuJoCo tasks, not for env {args.env!r}")
     pairs = _env_overrides(args) + [f"seeds={seed_list(args)}"]
@@ -174,6 +176,18 @@ def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
     if method not in METHODS:
         raise ConfigError(f"method {method!r} is not one of {', '.join(METHODS)}")
     return method_config(method, pairs)
+
+
+def continuous_icrl_config(args: argparse.Namespace) -> TrainConfig:
+    """An ICRL-family method on a continuous task: the task's preset (`icrl_assignments`), then the flags."""
+    if args.method not in METHODS:
+        raise ConfigError(f"method {args.method!r} is not one of {', '.join(sorted({*METHODS, *FORWARD_METHODS}))}")
+    pairs = [f"env.name={args.env}", f"env.noise_std={args.noise}", f"env.noise_mode={args.noise_mode}",
+             "env.observation=state", *icrl_assignments(args.env, args.noise), f"seeds={seed_list(args)}"]  # fmt: skip
+    optional = {"env.physics": args.physics, "loop.iterations": args.iterations, "solver.risk_measure": args.risk,
+                "solver.risk_level": args.risk_level, "expert.path": args.expert, "out": args.out}  # fmt: skip
+    pairs += [f"{key}={value}" for key, value in optional.items() if value is not None]
+    return method_config(args.method, [*pairs, f"overwrite={args.overwrite}", *args.set])
 
 
 def continuous_expert(args: argparse.Namespace, episodes: int) -> tuple[dict, dict]:

@@ -35,15 +35,17 @@ SUMMARY_METRICS = ("violation_rate", "feasible_reward", "reward", "reward_valid"
 
 def make_env(config: TrainConfig):
     e = config.env
-    try:
-        return envs.make(
-            e.name,
-            setting=e.setting,
-            random_rate=e.random_rate,
-            map_file=e.map_file,
-            horizon=e.horizon,
+    if e.name in envs.MUJOCO_TASKS:
+        options = dict(noise_std=e.noise_std, noise_mode=e.noise_mode, physics=e.physics, observation=e.observation)
+    elif e.name == "point-wall":
+        options = {}
+    else:
+        options = dict(
+            setting=e.setting, random_rate=e.random_rate, map_file=e.map_file, horizon=e.horizon,
             observation=e.observation,
-        )
+        )  # fmt: skip
+    try:
+        return envs.make(e.name, **options)
     except ValueError as error:
         raise ConfigError(str(error)) from None
 
@@ -176,7 +178,7 @@ def run(
     return results, program, states
 
 
-def evaluate(program: icrl.Program, states, config: TrainConfig, seeds: list[int], env) -> dict:
+def evaluate(program: icrl.AlgorithmOne, states, config: TrainConfig, seeds: list[int], env) -> dict:
     """Final policies on fresh episodes with the true constraint: results.json's content."""
     keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.PRNGKey(s), EVAL_STREAM))(jnp.asarray(seeds))
     temperature = jnp.float32(config.solver.eval_temperature)
@@ -187,7 +189,9 @@ def evaluate(program: icrl.Program, states, config: TrainConfig, seeds: list[int
         {"seed": seed, **{name: float(per_episode[name][i].mean()) for name in SUMMARY_METRICS}}
         for i, seed in enumerate(seeds)
     ]
-    options = {**env.options(), "setting": config.env.setting if config.env.map_file is None else None}
+    options = env.options()
+    if hasattr(env, "num_states"):  # the Gridworld: which paper map, if any
+        options["setting"] = config.env.setting if config.env.map_file is None else None
     if program.method.distributional:
         options.update(risk=config.solver.risk_measure, risk_level=config.solver.risk_level)
     return {
@@ -201,11 +205,13 @@ def evaluate(program: icrl.Program, states, config: TrainConfig, seeds: list[int
     }
 
 
-def write_plots(program: icrl.Program, states, config: TrainConfig, env, expert_arrays: dict, out: Path) -> None:
+def write_plots(program: icrl.AlgorithmOne, states, config: TrainConfig, env, expert_arrays: dict, out: Path) -> None:
     plot_dir = out / "plots"
     plot_dir.mkdir(exist_ok=True)
     title = f"{config.method} on {env.name}"
     plots.training_curves(read_metrics(out / "metrics.csv"), title, plot_dir / "training_curves.png")
+    if not hasattr(program, "cost_per_cell"):  # a continuous task: no cell map to draw
+        return
     cost = np.asarray(jax.vmap(program.cost_per_cell)(states.constraint_params)).mean(axis=0)
     visits = np.bincount(
         np.asarray(env.cell_of(jnp.asarray(expert_arrays["next_observations"]))), minlength=env.num_states

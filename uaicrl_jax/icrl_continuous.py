@@ -1,0 +1,116 @@
+"""Algorithm 1 on the continuous tasks: the shared `icrl.AlgorithmOne` iteration with PPO-Lag or
+DLPO as its forward step.
+
+forward: `loop.forward_updates` PPO updates against the current cost, evaluated inside every
+rollout step from the constraint parameters (the learned c(s', a) = 1 - p, GACL's -log D with the
+multiplier fixed at 1, the true cost, or none); sample: `loop.nominal_episodes` episodes of the
+stochastic policy from fresh resets; backward: the constraint model's fit on the expert vs the
+nominal steps, as on the Gridworld. The distributional methods (`dlpo`, `uaicrl-nda`) use the DLPO
+critic with the solver section's risk measure and level. FTG (`uaicrl`, `uaicrl-nrs`) is not wired
+into this loop yet.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from uaicrl_jax import metrics, ppo_lag
+from uaicrl_jax.constraints import ConstraintBatch
+from uaicrl_jax.icrl import AlgorithmOne, DynamicParams, LoopState, Method
+from uaicrl_jax.ppo_lag import PPOConfig
+from uaicrl_jax.rollout import Transition, rollout_episodes
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ContinuousProgram(AlgorithmOne):
+    env: Any
+    method: Method
+    constraint: Any  # a constraints.ConstraintModel on (next state, action) features
+    ppo: PPOConfig  # the forward solver, risk and multiplier already set for the method
+    forward_updates: int
+    nominal_episodes: int
+    ftg: None = None
+    generated: int = 0
+    generated_weight: float = 1.0
+    buffer_size: int = 0
+
+    def step_cost(self, constraint_params: Any, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
+        """The cost the policy pays for a step: the learned model's, or none."""
+        if self.method.cost_source == "none":
+            return jnp.zeros(obs.shape[:-1])
+        return self.constraint.cost(constraint_params, *self.env.constraint_inputs(obs, action, next_obs))
+
+    @property
+    def solver(self):
+        """(init, update) of the forward solver; the true cost comes from the env itself."""
+        cost_fn = None if self.method.cost_source == "true" else self.step_cost
+        return ppo_lag.make_program(self.env, self.ppo, cost_fn)
+
+    def init(self, seed_key: jax.Array, expert: ConstraintBatch) -> LoopState:
+        constraint_key, solver_key, loop_key = jax.random.split(seed_key, 3)
+        params, opt_state = self.constraint.init(constraint_key, self.env.observation_size, self.env.action_size)
+        buffer = None
+        if self.buffer_size > 0:
+            shape = (self.buffer_size, self.env.horizon)
+            buffer = ConstraintBatch(
+                jnp.zeros((*shape, self.env.observation_size)), jnp.zeros((*shape, self.env.action_size)),
+                jnp.zeros(shape),
+            )  # fmt: skip
+        return LoopState(
+            solver=self.solver[0](solver_key),
+            constraint_params=params,
+            constraint_opt_state=opt_state,
+            flows=None,
+            nominal_buffer=buffer,
+            key=loop_key,
+            iteration=jnp.zeros((), jnp.int32),
+        )
+
+    def forward(self, solver_state, constraint_params: Any, params: DynamicParams):
+        """`forward_updates` PPO updates; the metrics of the last one (its training-episode curves
+        renamed forward/*, since train/* are the nominal episodes of the loop)."""
+        update = self.solver[1]
+        solver_state, history = jax.lax.scan(
+            lambda state, _: update(state, constraint_params), solver_state, None, length=self.forward_updates
+        )
+        last = {name.replace("train/", "forward/"): value[-1] for name, value in history.items()}
+        steps = jnp.sum(history["train/env_steps"])
+        del last["forward/env_steps"]
+        return solver_state, last, steps
+
+    def sample(self, solver_state, key: jax.Array) -> Transition:
+        act = ppo_lag.act_stochastic(self.env, self.ppo, solver_state)
+        return rollout_episodes(self.env, act, key, self.nominal_episodes, self.env.horizon)
+
+    def model_metrics(self, constraint_params: Any, expert: ConstraintBatch) -> dict[str, jax.Array]:
+        """Mean learned cost on the expert's steps (the Gridworld's cost map has no counterpart)."""
+        cost = self.constraint.cost(constraint_params, expert.obs, expert.action)
+        return {"constraint/cost_expert_steps": jnp.sum(cost * expert.mask) / jnp.maximum(jnp.sum(expert.mask), 1.0)}
+
+    def final_solve(self, state: LoopState, params: DynamicParams) -> LoopState:
+        """The policy of the last iteration is the one returned (no extra forward step)."""
+        return state
+
+    def evaluate(self, state: LoopState, key: jax.Array, episodes: int, temperature: jax.Array) -> dict:
+        """(episodes,) per-episode metrics of the deterministic policy on fresh episodes, TRUE constraint."""
+        act = ppo_lag.act_deterministic(self.env, self.ppo, state.solver)
+        return metrics.per_episode(rollout_episodes(self.env, act, key, episodes, self.env.horizon))
+
+
+def solver_config(config, method: Method) -> PPOConfig:
+    """The run's PPO config with the method's critic, risk and multiplier rule."""
+    ppo = dataclasses.replace(
+        config.ppo,
+        cost_critic="spline" if method.distributional else "scalar",
+        risk_measure=config.solver.risk_measure if method.distributional else "expectation",
+        risk_level=config.solver.risk_level if method.distributional else 1.0,
+    )
+    if method.cost_source == "none":
+        return dataclasses.replace(ppo, multiplier_init=0.0, multiplier_lr=0.0)
+    if method.fixed_multiplier is not None:  # GACL: -log D as a reward penalty of weight 1
+        return dataclasses.replace(ppo, multiplier_init=method.fixed_multiplier, multiplier_lr=0.0)
+    return ppo
