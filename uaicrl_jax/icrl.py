@@ -116,6 +116,15 @@ class AlgorithmOne:
     def to_batch(self, traj: rollout.Transition) -> ConstraintBatch:
         return ConstraintBatch(*self.env.constraint_inputs(traj.obs, traj.action, traj.next_obs), traj.valid)
 
+    def empty_buffer(self, feature_size: int) -> ConstraintBatch | None:
+        """The nominal replay buffer (`buffer_size` trajectories of the horizon), empty; None when off."""
+        if self.buffer_size == 0:
+            return None
+        shape = (self.buffer_size, self.env.horizon)
+        return ConstraintBatch(
+            jnp.zeros((*shape, feature_size)), jnp.zeros((*shape, self.env.action_size)), jnp.zeros(shape)
+        )
+
     def iteration(self, state: LoopState, params: DynamicParams, expert: ConstraintBatch):
         key, rollout_key, fit_key, flow_key = jax.random.split(state.key, 4)
 
@@ -211,12 +220,7 @@ class Program(AlgorithmOne):
                 expert_params, expert_opt, batch_cells(expert), expert.mask, self.ftg.expert_steps
             )
             flows = FlowState(expert_params, *self.ftg.init(nominal_key))
-        buffer = None
-        if self.buffer_size > 0:
-            shape = (self.buffer_size, self.env.horizon)
-            buffer = ConstraintBatch(
-                jnp.zeros((*shape, self.env.num_states)), jnp.zeros((*shape, self.env.action_size)), jnp.zeros(shape)
-            )
+        buffer = self.empty_buffer(self.env.num_states)
         return LoopState(
             solver=policy_iteration.init_state(self.model, self.solver_spec, multiplier),
             constraint_params=params,

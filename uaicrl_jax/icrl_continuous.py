@@ -53,19 +53,12 @@ class ContinuousProgram(AlgorithmOne):
     def init(self, seed_key: jax.Array, expert: ConstraintBatch) -> LoopState:
         constraint_key, solver_key, loop_key = jax.random.split(seed_key, 3)
         params, opt_state = self.constraint.init(constraint_key, self.env.observation_size, self.env.action_size)
-        buffer = None
-        if self.buffer_size > 0:
-            shape = (self.buffer_size, self.env.horizon)
-            buffer = ConstraintBatch(
-                jnp.zeros((*shape, self.env.observation_size)), jnp.zeros((*shape, self.env.action_size)),
-                jnp.zeros(shape),
-            )  # fmt: skip
         return LoopState(
             solver=self.solver[0](solver_key),
             constraint_params=params,
             constraint_opt_state=opt_state,
             flows=None,
-            nominal_buffer=buffer,
+            nominal_buffer=self.empty_buffer(self.env.observation_size),
             key=loop_key,
             iteration=jnp.zeros((), jnp.int32),
         )
