@@ -32,11 +32,15 @@ def expert_file(tmp_path_factory):
     return path
 
 
-@pytest.mark.parametrize("method", ["icrl", "bc2l", "gacl", "vicrl", "uaicrl-nda", "pi-lag"])
+TINY_FTG = ["--set", "ftg.hidden=16,16", "--set", "ftg.sampled_actions=4", "--set", "ftg.candidates=8",
+            "--set", "ftg.generated=2", "--set", "ftg.expert_steps=5", "--set", "ftg.nominal_steps=2"]  # fmt: skip
+
+
+@pytest.mark.parametrize("method", ["icrl", "bc2l", "gacl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda", "pi-lag"])
 def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp_path):
     out = tmp_path / method
     argv = ["train", "--env", "point-wall", "--method", method, "--expert", str(expert_file), "--seeds", "2",
-            "--iterations", "2", "--out", str(out), *TINY_PPO, *TINY_LOOP]  # fmt: skip
+            "--iterations", "2", "--out", str(out), *TINY_PPO, *TINY_LOOP, *TINY_FTG]  # fmt: skip
     assert main(argv) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["method"] == method and len(results["per_seed"]) == 2
@@ -46,27 +50,17 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
     # env steps per iteration: the forward updates (2 x 8 envs x 16 steps) plus 4 nominal episodes of 50 steps
     assert all(float(r["train/env_steps"]) == 2 * 8 * 16 + 4 * 50 for r in rows)
     assert all(np.isfinite(float(v)) for r in rows for v in r.values())
-    if method in ("icrl", "bc2l", "gacl", "vicrl", "uaicrl-nda"):
+    if method != "pi-lag":
         assert "constraint/cost_expert_steps" in rows[0] and "constraint/loss" in rows[0]
-    if method == "uaicrl-nda":
+    if method.startswith("uaicrl"):
         assert "constraint/mutual_information_nominal" in rows[0]
+    if method in ("uaicrl", "uaicrl-nda"):
         assert results["options"]["risk"] == "cvar"
+    if method in ("uaicrl", "uaicrl-nrs"):  # FTG: the nominal flow was refitted, episodes generated
+        assert "ftg/nominal_flow_loss" in rows[0] and 0.0 <= float(rows[0]["ftg/generated_expert_violation"]) <= 1.0
 
 
-def test_ftg_methods_and_missing_experts_are_refused_in_one_sentence(expert_file, tmp_path, capsys):
-    argv = [
-        "train",
-        "--env",
-        "point-wall",
-        "--method",
-        "uaicrl",
-        "--expert",
-        str(expert_file),
-        "--out",
-        str(tmp_path / "u"),
-    ]
-    assert main(argv) == 2
-    assert "needs FTG, which is not wired into the loop on the continuous tasks yet" in capsys.readouterr().err
+def test_a_missing_expert_file_is_refused_in_one_sentence(tmp_path, capsys):
     assert main(["train", "--env", "point-wall", "--method", "icrl", "--out", str(tmp_path / "n")]) == 2
     assert "training on 'point-wall' needs demonstrations: pass --expert FILE" in capsys.readouterr().err
 

@@ -158,8 +158,8 @@ def load_or_make(env, path: str | None, episodes: int, seed: int, solver: Solver
     return arrays, meta, Path(path)
 
 
-def to_batch(env, arrays: dict) -> ConstraintBatch:
-    """Pad the flat per-step arrays into (N, horizon) trajectories of constraint-model inputs."""
+def padded(env, arrays: dict) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """The flat per-step arrays as (N, horizon) trajectories: obs, action, next_obs and the mask."""
     lengths = np.asarray(arrays["lengths"])
     horizon = max(env.horizon, int(lengths.max()))
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
@@ -167,5 +167,10 @@ def to_batch(env, arrays: dict) -> ConstraintBatch:
     index = np.minimum(starts[:, None] + steps[None], len(arrays["actions"]) - 1)
     mask = (steps[None] < lengths[:, None]).astype(np.float32)
     obs, action, next_obs = (jnp.asarray(arrays[k][index]) for k in ("observations", "actions", "next_observations"))
-    features, action_features = env.constraint_inputs(obs, action, next_obs)
-    return ConstraintBatch(features, action_features, jnp.asarray(mask))
+    return obs, action, next_obs, jnp.asarray(mask)
+
+
+def to_batch(env, arrays: dict) -> ConstraintBatch:
+    """Pad the flat per-step arrays into (N, horizon) trajectories of constraint-model inputs."""
+    obs, action, next_obs, mask = padded(env, arrays)
+    return ConstraintBatch(*env.constraint_inputs(obs, action, next_obs), mask)

@@ -151,6 +151,7 @@ def validate(config: ForwardConfig) -> ForwardConfig:
 # §8.1; constraint net sizes, learning rates and backward iterations are also Table B.1's):
 # (ICRL iterations, PPO updates per iteration = forward_timesteps / 10,240, expert = nominal episodes
 # per iteration, constraint net, its learning rate, regulariser beta, backward iterations).
+GENERATED_WEIGHT = {"blocked-halfcheetah": 0.1, "blocked-ant": 0.1}  # authors' g at sigma 0.1; 0.01 elsewhere
 ICRL_LOOP: dict[str, tuple] = {
     "blocked-halfcheetah": (50, 20, 10, (20,), 0.05, 0.5, 10),
     "blocked-ant": (30, 20, 50, (40, 40), 0.005, 0.6, 5),
@@ -179,5 +180,11 @@ def icrl_assignments(task: str, noise_std: float) -> list[str]:
         f"expert.episodes={episodes}", f"constraint.hidden={_value(hidden)}", f"constraint.learning_rate={lr}",
         f"constraint.reg_coeff={beta}", f"constraint.backward_iters={backward}", "constraint.lr_decay=0.9",
         "constraint.use_action=True",
+        # FTG: Table B.1's flow net and rate, M = 50; the authors' K = 1000, lambda = M + 1 and g;
+        # ours: F_e fitted for 1000 steps before the loop, F_hat for 100 per iteration, and as many
+        # generated episodes per flow as nominal ones.
+        "ftg.hidden=256,256", "ftg.learning_rate=0.0003", "ftg.sampled_actions=50", "ftg.candidates=1000",
+        "ftg.reward_scale=51", "ftg.eps=1", f"ftg.generated={episodes}",
+        f"ftg.generated_weight={GENERATED_WEIGHT.get(task, 0.01)}", "ftg.expert_steps=1000", "ftg.nominal_steps=100",
     ]  # fmt: skip
     return pairs

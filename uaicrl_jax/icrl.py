@@ -28,7 +28,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from uaicrl_jax import metrics, policy_iteration, rollout, tabular
-from uaicrl_jax.config import ConfigError, TrainConfig
+from uaicrl_jax.config import TrainConfig
 from uaicrl_jax.constraints import ConstraintBatch, ICRLConstraint
 from uaicrl_jax.constraints.base import scale_learning_rate
 from uaicrl_jax.constraints.bc2l import BC2LConstraint
@@ -371,12 +371,22 @@ def build(config: TrainConfig, env) -> AlgorithmOne:
 
 
 def build_continuous(config: TrainConfig, env, method: Method):
+    from uaicrl_jax.ftg.continuous import ContinuousFTG
     from uaicrl_jax.icrl_continuous import ContinuousProgram, solver_config
 
+    f = config.ftg
+    ftg = None
     if method.augment:
-        raise ConfigError(
-            f"method {method.name!r} needs FTG, which is not wired into the loop on the continuous tasks yet; "
-            "use icrl, bc2l, gacl, vicrl, uaicrl-nda, pi-lag, dlpo or pi"
+        ftg = ContinuousFTG(
+            obs_size=env.observation_size,
+            action_low=tuple(float(v) for v in env.action_low),
+            action_high=tuple(float(v) for v in env.action_high),
+            hidden=tuple(f.hidden),
+            learning_rate=f.learning_rate,
+            eps=f.eps,
+            reward_scale=f.reward_scale,
+            sampled_actions=f.sampled_actions,
+            candidates=f.candidates,
         )
     return ContinuousProgram(
         env=env,
@@ -388,4 +398,9 @@ def build_continuous(config: TrainConfig, env, method: Method):
         forward_updates=config.loop.forward_updates,
         nominal_episodes=config.loop.nominal_episodes,
         buffer_size=config.loop.nominal_buffer,
+        ftg=ftg,
+        generated=f.generated,
+        generated_weight=f.generated_weight,
+        expert_steps=f.expert_steps,
+        nominal_steps=f.nominal_steps,
     )

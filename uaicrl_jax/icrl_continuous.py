@@ -6,8 +6,10 @@ rollout step from the constraint parameters (the learned c(s', a) = 1 - p, GACL'
 multiplier fixed at 1, the true cost, or none); sample: `loop.nominal_episodes` episodes of the
 stochastic policy from fresh resets; backward: the constraint model's fit on the expert vs the
 nominal steps, as on the Gridworld. The distributional methods (`dlpo`, `uaicrl-nda`) use the DLPO
-critic with the solver section's risk measure and level. FTG (`uaicrl`, `uaicrl-nrs`) is not wired
-into this loop yet.
+critic with the solver section's risk measure and level. With FTG (`uaicrl`, `uaicrl-nrs`), the
+expert flow is fitted to the demonstrations before the loop and each iteration refits the nominal
+flow to the new nominal episodes and rolls `ftg.generated` episodes of each flow's policy in the
+environment, added to the expert and the nominal sets (Algorithm 1).
 """
 
 from __future__ import annotations
@@ -18,9 +20,10 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from uaicrl_jax import metrics, ppo_lag
+from uaicrl_jax import experts, metrics, ppo_lag
 from uaicrl_jax.constraints import ConstraintBatch
-from uaicrl_jax.icrl import AlgorithmOne, DynamicParams, LoopState, Method
+from uaicrl_jax.ftg.continuous import ContinuousFTG, Trajectories, from_transitions
+from uaicrl_jax.icrl import AlgorithmOne, DynamicParams, FlowState, LoopState, Method
 from uaicrl_jax.ppo_lag import PPOConfig
 from uaicrl_jax.rollout import Transition, rollout_episodes
 
@@ -33,10 +36,17 @@ class ContinuousProgram(AlgorithmOne):
     ppo: PPOConfig  # the forward solver, risk and multiplier already set for the method
     forward_updates: int
     nominal_episodes: int
-    ftg: None = None
+    ftg: ContinuousFTG | None = None
     generated: int = 0
     generated_weight: float = 1.0
     buffer_size: int = 0
+    expert_steps: int = 0  # flow-matching steps for F_e, before the loop
+    nominal_steps: int = 0  # steps for F_hat per iteration
+    expert_trajectories: Trajectories | None = None  # the demonstrations, for F_e (set by `with_expert`)
+
+    def with_expert(self, env, arrays: dict) -> "ContinuousProgram":
+        """The program with the demonstrations that FTG's expert flow is fitted to."""
+        return dataclasses.replace(self, expert_trajectories=Trajectories(*experts.padded(env, arrays)))
 
     def step_cost(self, constraint_params: Any, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """The cost the policy pays for a step: the learned model's, or none."""
@@ -51,13 +61,21 @@ class ContinuousProgram(AlgorithmOne):
         return ppo_lag.make_program(self.env, self.ppo, cost_fn)
 
     def init(self, seed_key: jax.Array, expert: ConstraintBatch) -> LoopState:
-        constraint_key, solver_key, loop_key = jax.random.split(seed_key, 3)
+        constraint_key, solver_key, flow_key, loop_key = jax.random.split(seed_key, 4)
         params, opt_state = self.constraint.init(constraint_key, self.env.observation_size, self.env.action_size)
+        flows = None
+        if self.ftg is not None:  # Algorithm 1: F_e is fitted to the demonstrations before the loop
+            expert_key, nominal_key, fit_key = jax.random.split(flow_key, 3)
+            expert_params, expert_opt = self.ftg.init(expert_key)
+            expert_params, _, _ = self.ftg.fit(
+                expert_params, expert_opt, self.expert_trajectories, self.expert_steps, fit_key
+            )
+            flows = FlowState(expert_params, *self.ftg.init(nominal_key))
         return LoopState(
             solver=self.solver[0](solver_key),
             constraint_params=params,
             constraint_opt_state=opt_state,
-            flows=None,
+            flows=flows,
             nominal_buffer=self.empty_buffer(self.env.observation_size),
             key=loop_key,
             iteration=jnp.zeros((), jnp.int32),
@@ -74,6 +92,26 @@ class ContinuousProgram(AlgorithmOne):
         steps = jnp.sum(history["train/env_steps"])
         del last["forward/env_steps"]
         return solver_state, last, steps
+
+    def augment(self, flows: FlowState, traj: Transition, expert: ConstraintBatch, key: jax.Array):
+        """FTG: refit F_hat on the nominal episodes, roll `generated` episodes of each flow's policy;
+        returns the flows, the generated expert- and nominal-labelled batches (steps weighted by
+        `generated_weight`) and the FTG metrics."""
+        fit_key, expert_key, nominal_key = jax.random.split(key, 3)
+        nominal_params, nominal_opt, fit_metrics = self.ftg.fit(
+            flows.nominal_params, flows.nominal_opt_state, from_transitions(traj), self.nominal_steps, fit_key
+        )
+        made_expert = self.ftg.generate(flows.expert_params.flow, self.env, expert_key, self.generated)
+        made_nominal = self.ftg.generate(nominal_params.flow, self.env, nominal_key, self.generated)
+        generated = [self.to_batch(made) for made in (made_expert, made_nominal)]
+        generated = [batch._replace(mask=batch.mask * self.generated_weight) for batch in generated]
+        ftg_metrics = {
+            "ftg/nominal_flow_loss": fit_metrics["ftg/flow_loss"],
+            "ftg/nominal_retrieval_loss": fit_metrics["ftg/retrieval_loss"],
+            "ftg/generated_expert_violation": jnp.mean(jnp.sum(made_expert.cost, axis=-1) > 0),
+            "ftg/generated_nominal_violation": jnp.mean(jnp.sum(made_nominal.cost, axis=-1) > 0),
+        }
+        return FlowState(flows.expert_params, nominal_params, nominal_opt), *generated, ftg_metrics
 
     def sample(self, solver_state, key: jax.Array) -> Transition:
         act = ppo_lag.act_stochastic(self.env, self.ppo, solver_state)

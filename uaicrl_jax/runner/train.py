@@ -149,6 +149,8 @@ def run(
     )
     expert_batch = experts.to_batch(env, expert_arrays)
     program = icrl.build(config, env)
+    if hasattr(program, "with_expert"):  # continuous FTG fits its expert flow to the raw demonstrations
+        program = program.with_expert(env, expert_arrays)
     params = icrl.dynamic_params(config)
     seeds = list(config.seeds)
     seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
