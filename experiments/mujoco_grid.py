@@ -1,0 +1,154 @@
+"""The paper's MuJoCo grid (Section 6.2, Fig. 3 / D.5 / D.6, Table D.1): tasks x methods x noise
+levels, 4 seeds per cell in one compiled program, resumable (a cell with results.json is skipped).
+
+    python -m experiments.mujoco_grid run --experts EXPERTS --out GRID [--tasks ...] [--methods ...]
+    python -m experiments.mujoco_grid table --out GRID      # Table D.1: ours beside the paper's
+    python -m experiments.mujoco_grid curves --out GRID     # Fig. 3 / D.5 / D.6 from metrics.csv
+
+Cells read `EXPERTS/<task>-<sigma>.npz` (`experiments/make_experts.sh`); a cell whose expert file
+is missing is reported and skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from uaicrl_jax.config import ConfigError, method_config
+from uaicrl_jax.forward_config import FORWARD_ENVS, icrl_assignments
+from uaicrl_jax.runner import plots
+from uaicrl_jax.runner.logging import read_metrics
+
+METHODS = ("gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda")
+NOISES = (0.1, 0.01, 0.001)
+SEEDS = (123, 321, 456, 654)  # the paper's seeds (App. B.3)
+# Table D.1 of the paper (sigma = 0.1): method -> task -> (feasible reward, violation rate), mean and std.
+PAPER_D1 = {
+    "bc2l": {"blocked-halfcheetah": ((333.4, 175.2), (0.69, 0.20)), "blocked-ant": ((595.0, 225.2), (0.31, 0.16)),
+             "blocked-walker": ((222.1, 94.9), (0.0, 0.0)), "blocked-swimmer": ((91.9, 46.1), (0.89, 0.05)),
+             "biased-pendulum": ((0.1617, 0.1295), (0.91, 0.07))},
+    "gacl": {"blocked-halfcheetah": ((577.2, 135.4), (0.29, 0.16)), "blocked-ant": ((387.5, 205.1), (0.29, 0.14)),
+             "blocked-walker": ((55.5, 5.5), (0.0, 0.0)), "blocked-swimmer": ((64.7, 30.6), (0.92, 0.04)),
+             "biased-pendulum": ((0.0572, 0.0439), (0.87, 0.10))},
+    "icrl": {"blocked-halfcheetah": ((343.0, 224.2), (0.67, 0.21)), "blocked-ant": ((965.0, 432.4), (0.52, 0.18)),
+             "blocked-walker": ((166.9, 49.0), (0.0, 0.0)), "blocked-swimmer": ((91.0, 42.8), (0.90, 0.05)),
+             "biased-pendulum": ((0.1440, 0.1184), (0.93, 0.05))},
+    "vicrl": {"blocked-halfcheetah": ((615.4, 299.9), (0.57, 0.21)), "blocked-ant": ((641.8, 297.4), (0.37, 0.17)),
+              "blocked-walker": ((91.5, 25.3), (0.0, 0.0)), "blocked-swimmer": ((105.5, 29.1), (0.88, 0.03)),
+              "biased-pendulum": ((0.1447, 0.1139), (0.91, 0.07))},
+    "uaicrl": {"blocked-halfcheetah": ((1714.4, 222.0), (0.07, 0.06)), "blocked-ant": ((1313.5, 533.2), (0.42, 0.17)),
+               "blocked-walker": ((399.8, 106.3), (0.0, 0.0)), "blocked-swimmer": ((177.3, 30.7), (0.86, 0.03)),
+               "biased-pendulum": ((0.2551, 0.1347), (0.52, 0.20))},
+}  # fmt: skip
+
+
+def cell_dir(out: Path, task: str, noise: float, method: str) -> Path:
+    return out / f"{task}-{noise:g}" / method
+
+
+def run(args: argparse.Namespace) -> int:
+    from uaicrl_jax.runner.train import train
+
+    for task in args.tasks:
+        for noise in args.noises:
+            expert = args.experts / f"{task}-{noise:g}.npz"
+            for method in args.methods:
+                where = cell_dir(args.out, task, noise, method)
+                if (where / "results.json").is_file():
+                    print(f"skip {where}: finished", flush=True)
+                    continue
+                if not expert.is_file():
+                    print(f"skip {where}: no expert file {expert} (experiments/make_experts.sh)", flush=True)
+                    continue
+                resume = (where / "config.json").is_file()
+                pairs = [f"env.name={task}", f"env.noise_std={noise}", "env.observation=state",
+                         *icrl_assignments(task, noise), f"seeds={','.join(str(s) for s in args.seeds)}",
+                         f"expert.path={expert}", f"out={where}", f"resume={resume}", *args.set]  # fmt: skip
+                print(f"run {where}", flush=True)
+                train(method_config(method, pairs))
+    return 0
+
+
+def results_of(out: Path) -> dict[tuple[str, float, str], dict]:
+    found = {}
+    for path in sorted(out.glob("*/*/results.json")):
+        results = json.loads(path.read_text())
+        noise = results["options"].get("noise_std", 0.0)
+        found[(results["env"], noise, results["method"])] = results["summary"]
+    return found
+
+
+def table(args: argparse.Namespace) -> int:
+    found = results_of(args.out)
+    for noise in sorted({key[1] for key in found}, reverse=True):
+        tasks = [t for t in args.tasks if any(k[0] == t and k[1] == noise for k in found)]
+        for label, metric, index in (
+            ("Feasible reward", "feasible_reward", 0),
+            ("Violation rate", "violation_rate", 1),
+        ):
+            print(f"\n**{label}, sigma = {noise:g}**: ours mean ± std over seeds (paper, Table D.1)\n")
+            print("| method | " + " | ".join(tasks) + " |")
+            print("|---|" + "---|" * len(tasks))
+            for method in args.methods:
+                cells = []
+                for task in tasks:
+                    summary = found.get((task, noise, method))
+                    text = f"{summary[metric]['mean']:.3g} ± {summary[metric]['std']:.2g}" if summary else "–"
+                    paper = PAPER_D1.get(method, {}).get(task) if noise == 0.1 else None
+                    cells.append(text + (f" ({paper[index][0]:g} ± {paper[index][1]:g})" if paper else ""))
+                print(f"| {method} | " + " | ".join(cells) + " |")
+    return 0
+
+
+def curves(args: argparse.Namespace) -> int:
+    import matplotlib.pyplot as plt
+
+    for task_dir in sorted(p for p in args.out.iterdir() if p.is_dir()):
+        runs = {
+            m.name: read_metrics(m / "metrics.csv") for m in sorted(task_dir.iterdir()) if (m / "metrics.csv").is_file()
+        }
+        if not runs:
+            continue
+        fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+        for method, table_ in runs.items():
+            iterations = table_["iteration"][:, 0]
+            for ax, name in zip(axes, ("train/violation_rate", "train/feasible_reward"), strict=True):
+                mean = np.nanmean(table_[name], axis=1)
+                ax.plot(iterations, mean, label=method)
+                ax.fill_between(
+                    iterations, np.nanmin(table_[name], axis=1), np.nanmax(table_[name], axis=1), alpha=0.15
+                )
+        axes[0].set_title(f"{task_dir.name}: violation rate")
+        axes[1].set_title("feasible reward")
+        for ax in axes:
+            ax.set_xlabel("ICRL iteration")
+        axes[1].legend(fontsize=7)
+        path = plots.save(fig, args.out / f"curves_{task_dir.name}.png")
+        print(f"wrote {path}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("command", choices=("run", "table", "curves"))
+    parser.add_argument("--out", type=Path, required=True, help="grid directory: <task>-<sigma>/<method>/")
+    parser.add_argument("--experts", type=Path, default=Path("experts"), help="folder of <task>-<sigma>.npz")
+    parser.add_argument("--tasks", nargs="*", default=list(FORWARD_ENVS))
+    parser.add_argument("--methods", nargs="*", default=list(METHODS))
+    parser.add_argument("--noises", nargs="*", type=float, default=list(NOISES))
+    parser.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS))
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="for every cell")
+    args = parser.parse_args(argv)
+    try:
+        return {"run": run, "table": table, "curves": curves}[args.command](args)
+    except ConfigError as error:
+        print(f"mujoco_grid: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,36 @@
+"""The resumable grid script of the MuJoCo experiments, on the toy `point-wall` task: cells run,
+a second call skips them, and the table and the curves are made from what the cells wrote."""
+
+from __future__ import annotations
+
+from experiments import mujoco_grid
+from uaicrl_jax.runner.cli import main
+
+TINY = ["ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.minibatches=2", "loop.forward_updates=2",
+        "loop.nominal_episodes=4", "loop.eval_episodes=4", "loop.iterations=2",
+        "loop.iterations_per_call=1"]  # fmt: skip
+
+
+def test_grid_runs_resumes_and_reports(tmp_path, capsys):
+    experts = tmp_path / "experts"
+    run = ["train", "--env", "point-wall", "--method", "ppo-lag", "--seeds", "1", "--iterations", "2",
+           "--out", str(tmp_path / "run"), "--set", "ppo.num_envs=8", "--set", "ppo.rollout_steps=16",
+           "--set", "ppo.minibatches=2"]  # fmt: skip
+    assert main(run) == 0
+    argv = ["expert", "--env", "point-wall", "--policy", str(tmp_path / "run"), "--episodes", "4"]
+    assert main([*argv, "--out", str(experts / "point-wall-0.1.npz")]) == 0
+    grid = ["--out", str(tmp_path / "grid"), "--experts", str(experts), "--tasks", "point-wall",
+            "--methods", "icrl", "bc2l", "--noises", "0.1", "0.01", "--seeds", "0", "1"]  # fmt: skip
+    for pair in TINY:
+        grid += ["--set", pair]
+    assert mujoco_grid.main(["run", *grid]) == 0
+    printed = capsys.readouterr().out
+    assert "run " in printed and "no expert file" in printed  # sigma 0.01 has no expert file
+    assert sorted(p.name for p in (tmp_path / "grid" / "point-wall-0.1").iterdir()) == ["bc2l", "icrl"]
+    assert mujoco_grid.main(["run", *grid]) == 0
+    assert capsys.readouterr().out.count(": finished") == 2  # the second call skips both cells
+    assert mujoco_grid.main(["table", "--out", str(tmp_path / "grid"), "--tasks", "point-wall"]) == 0
+    table = capsys.readouterr().out
+    assert "| icrl |" in table and "| bc2l |" in table and "Violation rate" in table
+    assert mujoco_grid.main(["curves", "--out", str(tmp_path / "grid")]) == 0
+    assert (tmp_path / "grid" / "curves_point-wall-0.1.png").stat().st_size > 0
