@@ -44,9 +44,9 @@ class ContinuousProgram(AlgorithmOne):
     nominal_steps: int = 0  # steps for F_hat per iteration
     expert_trajectories: Trajectories | None = None  # the demonstrations, for F_e (set by `with_expert`)
 
-    def with_expert(self, env, arrays: dict) -> "ContinuousProgram":
+    def with_expert(self, arrays: dict) -> "ContinuousProgram":
         """The program with the demonstrations that FTG's expert flow is fitted to."""
-        return dataclasses.replace(self, expert_trajectories=Trajectories(*experts.padded(env, arrays)))
+        return dataclasses.replace(self, expert_trajectories=Trajectories(*experts.padded(self.env, arrays)))
 
     def step_cost(self, constraint_params: Any, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """The cost the policy pays for a step: the learned model's, or none."""

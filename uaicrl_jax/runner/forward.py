@@ -19,27 +19,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import envs
-from uaicrl_jax import experts, ppo_lag
-from uaicrl_jax.config import ConfigError, to_dict
+from uaicrl_jax import experts, metrics, ppo_lag
+from uaicrl_jax.config import to_dict
 from uaicrl_jax.forward_config import ForwardConfig
 from uaicrl_jax.rollout import rollout_episodes
 from uaicrl_jax.runner import driver, plots
 from uaicrl_jax.runner.logging import progress_line, read_metrics, write_json
-from uaicrl_jax.runner.train import EVAL_STREAM, load_run_config, prepare_directory, versions
+from uaicrl_jax.runner.train import EVAL_STREAM, load_run_config, make_env, prepare_directory, seed_summary, versions
 
 RESULT_METRICS = ("violation_rate", "feasible_reward", "reward", "reward_valid", "episode_cost", "episode_cost_cvar")
-
-
-def make_env(config: ForwardConfig):
-    e = config.env
-    options = {}
-    if e.name in envs.MUJOCO_TASKS:
-        options = dict(noise_std=e.noise_std, noise_mode=e.noise_mode, physics=e.physics, observation=e.observation)
-    try:
-        return envs.make(e.name, **options)
-    except ValueError as error:
-        raise ConfigError(str(error)) from None
 
 
 def init_states(env, config: ForwardConfig):
@@ -80,7 +68,7 @@ def evaluate(env, config: ForwardConfig, states) -> dict:
     rows = []
     for index, seed in enumerate(config.seeds):
         one = jax.tree.map(lambda x, i=index: x[i], traj)
-        _, measured = experts.episode_arrays(one)
+        measured = metrics.per_episode(one)
         cost = np.asarray(jnp.sum(one.cost, axis=-1))
         row = {name: float(measured[name].mean()) for name in RESULT_METRICS[:4]}
         row |= {
@@ -97,10 +85,7 @@ def evaluate(env, config: ForwardConfig, states) -> dict:
         "eval_episodes": episodes,
         "eval_cvar_level": config.loop.eval_cvar_level,
         "per_seed": rows,
-        "summary": {
-            name: {"mean": float(np.mean([r[name] for r in rows])), "std": float(np.std([r[name] for r in rows]))}
-            for name in RESULT_METRICS
-        },
+        "summary": {name: seed_summary([r[name] for r in rows]) for name in RESULT_METRICS},
     }
 
 

@@ -33,19 +33,21 @@ EVAL_STREAM = 2**31 - 1  # folded into each seed's key for the evaluation episod
 SUMMARY_METRICS = ("violation_rate", "feasible_reward", "reward", "reward_valid")
 
 
-def make_env(config: TrainConfig):
-    e = config.env
+def env_options(e) -> dict:
+    """The options an env section (`EnvConfig` or `ForwardEnvConfig`) gives its task."""
     if e.name in envs.MUJOCO_TASKS:
-        options = dict(noise_std=e.noise_std, noise_mode=e.noise_mode, physics=e.physics, observation=e.observation)
-    elif e.name == "point-wall":
-        options = {}
-    else:
-        options = dict(
-            setting=e.setting, random_rate=e.random_rate, map_file=e.map_file, horizon=e.horizon,
-            observation=e.observation,
-        )  # fmt: skip
+        return dict(noise_std=e.noise_std, noise_mode=e.noise_mode, physics=e.physics, observation=e.observation)
+    if e.name == "point-wall":
+        return {}
+    return dict(
+        setting=e.setting, random_rate=e.random_rate, map_file=e.map_file, horizon=e.horizon, observation=e.observation
+    )
+
+
+def make_env(config):
+    """The env of a run config (Gridworld or forward), bad options as a ConfigError."""
     try:
-        return envs.make(e.name, **options)
+        return envs.make(config.env.name, **env_options(config.env))
     except ValueError as error:
         raise ConfigError(str(error)) from None
 
@@ -119,7 +121,8 @@ def versions() -> dict[str, str]:
     return found
 
 
-def _summary(values: list[float]) -> dict[str, float]:
+def seed_summary(values: list[float]) -> dict[str, float]:
+    """Mean and std over the seeds."""
     return {"mean": float(np.mean(values)), "std": float(np.std(values))}
 
 
@@ -150,7 +153,7 @@ def run(
     expert_batch = experts.to_batch(env, expert_arrays)
     program = icrl.build(config, env)
     if hasattr(program, "with_expert"):  # continuous FTG fits its expert flow to the raw demonstrations
-        program = program.with_expert(env, expert_arrays)
+        program = program.with_expert(expert_arrays)
     params = icrl.dynamic_params(config)
     seeds = list(config.seeds)
     seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
@@ -203,7 +206,7 @@ def evaluate(program: icrl.AlgorithmOne, states, config: TrainConfig, seeds: lis
         "seeds": seeds,
         "eval_episodes": episodes,
         "per_seed": per_seed,
-        "summary": {name: _summary([row[name] for row in per_seed]) for name in SUMMARY_METRICS},
+        "summary": {name: seed_summary([row[name] for row in per_seed]) for name in SUMMARY_METRICS},
     }
 
 
