@@ -2,8 +2,8 @@
 # The GPU runs of docs/benchmarks.md "Training": `uaicrl bench train` (DLPO, Brax PPO beside it), then
 # PPO-Lag and DLPO with the true constraint on Blocked HalfCheetah, sigma 0.1, 4 seeds, the preset
 # budget (1000 updates of 10,240 env steps per seed), both runs at once on the one GPU, each stopping
-# gracefully after MAX_SECONDS (results.json says how many updates ran). Outputs go under $1;
-# a third argument "no" skips the bench.
+# gracefully after MAX_SECONDS (results.json says how many updates ran), each with MEM_FRACTION (0.4)
+# of the GPU's memory. Outputs go under $1; a third argument "no" skips the bench.
 set -u
 out=${1:?usage: experiments/forward_gpu_runs.sh OUT_DIR [MAX_SECONDS]}
 max_seconds=${2:-330}
@@ -15,10 +15,13 @@ if [ "$bench" = yes ]; then
     --compare-brax --json "$out/bench_train_dlpo.json" 2>&1 | grep -v '^ \|^[{}]'
 fi
 for method in ppo-lag dlpo; do
-  XLA_PYTHON_CLIENT_MEM_FRACTION=0.4 uaicrl train --env blocked-halfcheetah --noise 0.1 --method "$method" \
+  XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-0.4} uaicrl train --env blocked-halfcheetah --noise 0.1 --method "$method" \
     --seeds 4 --seed 0 --out "$out/hc-$method" --set loop.max_seconds="$max_seconds" --set loop.updates_per_call=25 > "$out/hc-$method.log" 2>&1 &
 done
 wait
 tail -n 12 "$out"/hc-*.log
-uaicrl expert --env blocked-halfcheetah --noise 0.1 --policy "$out/hc-ppo-lag" --out "$out/blocked-halfcheetah-0.1.npz"
+# the PPO-Lag run is also the HalfCheetah expert run (the preset make_experts.sh trains), if it ran its budget
+if python3 -c 'import json, sys; sys.exit(json.load(open(sys.argv[1]))["stopped_early"])' "$out/hc-ppo-lag/results.json"; then
+  uaicrl expert --env blocked-halfcheetah --noise 0.1 --policy "$out/hc-ppo-lag" --out "$out/blocked-halfcheetah-0.1.npz"
+fi
 rm -rf "$out"/hc-*/checkpoints  # large (mjx.Data of every env); the metrics, results and plots stay

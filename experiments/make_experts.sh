@@ -1,17 +1,47 @@
 #!/usr/bin/env bash
-# The expert files of the five MuJoCo tasks at one noise level (default 0.1): for each task,
-# `uaicrl expert` trains the PPO-Lag preset with the true constraint (one seed, into
-# OUT/<task>-<sigma>-ppo-lag/, resumed if it is there) and writes Table B.1's number of
-# demonstrations to OUT/<task>-<sigma>.npz. A task whose file exists is skipped, so a cut-short
-# run continues where it stopped. Meant for a GPU: the presets are 6-20 M env steps per task.
-set -eu
+# The expert files of the MuJoCo tasks at one noise level (default 0.1). For each task: the PPO-Lag
+# preset with the true constraint, 4 seeds in one program (OUT/<task>-<sigma>-ppo-lag/, resumed if it
+# is there), then Table B.1's number of demonstrations from the best seed's policy (`uaicrl expert
+# --policy`: fewest violations, then most feasible reward) in OUT/<task>-<sigma>.npz. A task whose file
+# exists is skipped, so a cut-short run continues where it stopped. Meant for a GPU: the presets are
+# 6-20 M env steps per seed and task.
+#   PARALLEL=yes      train the tasks at once on the one GPU (each gets MEM_TOTAL / #tasks of its
+#                     memory; MEM_TOTAL defaults to 0.9)
+#   MAX_SECONDS=S     stop each training gracefully after S seconds; no expert file is written for a
+#                     run stopped short of its budget (run the script again to continue it)
+set -u
 out=${1:?usage: experiments/make_experts.sh OUT_DIR [SIGMA] [TASK ...]}
 sigma=${2:-0.1}
 shift $(( $# >= 2 ? 2 : 1 ))
 tasks=${*:-blocked-halfcheetah blocked-ant blocked-walker blocked-swimmer biased-pendulum}
+parallel=${PARALLEL:-no}
+max_seconds=${MAX_SECONDS:-0}
 mkdir -p "$out"
-for task in $tasks; do
-  file="$out/$task-$sigma.npz"
-  if [ -f "$file" ]; then echo "skip $task: $file exists"; continue; fi
-  uaicrl expert --env "$task" --noise "$sigma" --out "$file"
-done
+
+expert_of() {
+  local task=$1 file="$out/$1-$sigma.npz" run="$out/$1-$sigma-ppo-lag"
+  if [ -f "$file" ]; then echo "skip $task: $file exists"; return; fi
+  if [ -f "$run/config.json" ]; then
+    uaicrl train --out "$run" --resume --set loop.max_seconds="$max_seconds" || return
+  else
+    uaicrl train --env "$task" --noise "$sigma" --method ppo-lag --seeds 4 --out "$run" \
+      --set loop.max_seconds="$max_seconds" || return
+  fi
+  if python3 -c 'import json, sys; sys.exit(json.load(open(sys.argv[1]))["stopped_early"])' "$run/results.json"; then
+    uaicrl expert --env "$task" --noise "$sigma" --policy "$run" --out "$file"
+  else
+    echo "$task: training stopped at MAX_SECONDS before its budget; run the script again to continue"
+  fi
+}
+
+if [ "$parallel" = yes ]; then
+  count=$(echo $tasks | wc -w)
+  fraction=$(python3 -c "print(round(${MEM_TOTAL:-0.9} / $count, 3))")
+  for task in $tasks; do
+    XLA_PYTHON_CLIENT_MEM_FRACTION=$fraction expert_of "$task" > "$out/$task-$sigma.log" 2>&1 &
+  done
+  wait
+  for task in $tasks; do tail -n 3 "$out/$task-$sigma.log"; done
+else
+  for task in $tasks; do expert_of "$task"; done
+fi

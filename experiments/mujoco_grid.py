@@ -50,6 +50,12 @@ def cell_dir(out: Path, task: str, noise: float, method: str) -> Path:
     return out / f"{task}-{noise:g}" / method
 
 
+def finished(where: Path) -> bool:
+    """A cell is finished when it has results of its whole budget (not a wall-time stop)."""
+    path = where / "results.json"
+    return path.is_file() and not json.loads(path.read_text()).get("stopped_early", False)
+
+
 def run(args: argparse.Namespace) -> int:
     from uaicrl_jax.runner.train import train
 
@@ -58,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
             expert = args.experts / f"{task}-{noise:g}.npz"
             for method in args.methods:
                 where = cell_dir(args.out, task, noise, method)
-                if (where / "results.json").is_file():
+                if finished(where):
                     print(f"skip {where}: finished", flush=True)
                     continue
                 if not expert.is_file():
@@ -74,12 +80,29 @@ def run(args: argparse.Namespace) -> int:
 
 
 def results_of(out: Path) -> dict[tuple[str, float, str], dict]:
+    """(task, sigma, method) -> the cell's results.json, with its timing.json under "timing"."""
     found = {}
     for path in sorted(out.glob("*/*/results.json")):
         results = json.loads(path.read_text())
-        noise = results["options"].get("noise_std", 0.0)
-        found[(results["env"], noise, results["method"])] = results["summary"]
+        timing = path.with_name("timing.json")
+        results["timing"] = json.loads(timing.read_text()) if timing.is_file() else {}
+        found[(results["env"], results["options"].get("noise_std", 0.0), results["method"])] = results
     return found
+
+
+def cell_text(results: dict | None, metric: str) -> str:
+    """mean ± std over seeds; * marks a cell stopped by its wall-time limit before its budget."""
+    if results is None:
+        return "–"
+    summary = results["summary"][metric]
+    return f"{summary['mean']:.3g} ± {summary['std']:.2g}" + ("*" if results.get("stopped_early") else "")
+
+
+def wall_text(results: dict | None) -> str:
+    timing = (results or {}).get("timing")
+    if not timing:
+        return "–"
+    return f"{timing['run_seconds']:.0f} s + {timing['compile_seconds']:.0f} s compile, {results['iterations']} it."
 
 
 def table(args: argparse.Namespace) -> int:
@@ -89,18 +112,26 @@ def table(args: argparse.Namespace) -> int:
         for label, metric, index in (
             ("Feasible reward", "feasible_reward", 0),
             ("Violation rate", "violation_rate", 1),
+            ("Wall time (run + compile, ICRL iterations done)", None, None),
         ):
-            print(f"\n**{label}, sigma = {noise:g}**: ours mean ± std over seeds (paper, Table D.1)\n")
+            source = "" if metric is None else ": ours mean ± std over seeds (paper, Table D.1)"
+            print(f"\n**{label}, sigma = {noise:g}**{source}\n")
             print("| method | " + " | ".join(tasks) + " |")
             print("|---|" + "---|" * len(tasks))
             for method in args.methods:
                 cells = []
                 for task in tasks:
-                    summary = found.get((task, noise, method))
-                    text = f"{summary[metric]['mean']:.3g} ± {summary[metric]['std']:.2g}" if summary else "–"
+                    results = found.get((task, noise, method))
+                    if metric is None:
+                        cells.append(wall_text(results))
+                        continue
                     paper = PAPER_D1.get(method, {}).get(task) if noise == 0.1 else None
-                    cells.append(text + (f" ({paper[index][0]:g} ± {paper[index][1]:g})" if paper else ""))
+                    cells.append(
+                        cell_text(results, metric) + (f" ({paper[index][0]:g} ± {paper[index][1]:g})" if paper else "")
+                    )
                 print(f"| {method} | " + " | ".join(cells) + " |")
+    if any(r.get("stopped_early") for r in found.values()):
+        print("\n\\* stopped by its wall-time limit (loop.max_seconds) before the preset's iterations")
     return 0
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from uaicrl_jax.forward_config import TASK_VALUES, forward_config, preset
 from uaicrl_jax.runner.cli import main
-from uaicrl_jax.runner.forward import upper_tail_mean
+from uaicrl_jax.runner.forward import best_seed_index, upper_tail_mean
 
 TINY = [
     "--env", "point-wall", "--seeds", "2", "--iterations", "4",
@@ -47,8 +47,10 @@ def test_train_writes_results_metrics_checkpoints_and_plots(tmp_path, method, ca
 def test_resume_continues_and_a_changed_config_is_refused(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["train", "--method", "ppo-lag", "--out", str(out), *TINY]) == 0
-    assert main(["train", "--out", str(out), "--resume", "--iterations", "6"]) == 0
+    assert main(["train", "--out", str(out), "--resume", "--iterations", "6", "--set", "loop.max_seconds=600"]) == 0
     assert json.loads((out / "results.json").read_text())["updates"] == 6
+    assert main(["train", "--out", str(out), "--resume", "--set", "ppo.clip=0.3"]) == 2
+    assert "(ppo differ); resume it with the same settings" in capsys.readouterr().err
     assert [r["iteration"] for r in read_rows(out / "metrics.csv")][-2:] == ["6", "6"]
     assert main(["train", "--method", "ppo-lag", "--out", str(out), *TINY]) == 2
     assert "already exists and is not empty" in capsys.readouterr().err
@@ -64,6 +66,16 @@ def test_expert_from_a_run_has_the_requested_episodes_and_metadata(tmp_path, cap
         meta = json.loads(str(data["meta_json"]))
         assert data["lengths"].tolist() == [50, 50, 50] and data["observations"].shape == (150, 2)
     assert meta["env"] == "point-wall" and meta["count"] == 3 and "ppo-lag" in meta["solver"]
+    best = json.loads((run / "results.json").read_text())["seeds"][best_seed_index(run)]
+    assert f"seed {best}," in meta["solver"]
+
+
+def test_the_expert_seed_is_the_one_with_fewest_violations_then_most_feasible_reward(tmp_path):
+    assert best_seed_index(tmp_path) == 0  # not evaluated yet
+    rows = [(0.2, 900.0), (0.0, 500.0), (0.0, 700.0), (0.5, 2000.0)]
+    per_seed = [{"violation_rate": v, "feasible_reward": r} for v, r in rows]
+    (tmp_path / "results.json").write_text(json.dumps({"per_seed": per_seed}))
+    assert best_seed_index(tmp_path) == 2
 
 
 @pytest.mark.parametrize(

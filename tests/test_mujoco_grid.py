@@ -34,3 +34,28 @@ def test_grid_runs_resumes_and_reports(tmp_path, capsys):
     assert "| icrl |" in table and "| bc2l |" in table and "Violation rate" in table
     assert mujoco_grid.main(["curves", "--out", str(tmp_path / "grid")]) == 0
     assert (tmp_path / "grid" / "curves_point-wall-0.1.png").stat().st_size > 0
+
+
+def test_a_cell_stopped_by_its_wall_time_limit_is_marked_and_resumed(tmp_path, capsys):
+    experts = tmp_path / "experts"
+    run = ["train", "--env", "point-wall", "--method", "ppo-lag", "--seeds", "1", "--iterations", "2",
+           "--out", str(tmp_path / "run"), "--set", "ppo.num_envs=8", "--set", "ppo.rollout_steps=16",
+           "--set", "ppo.minibatches=2"]  # fmt: skip
+    assert main(run) == 0
+    argv = ["expert", "--env", "point-wall", "--policy", str(tmp_path / "run"), "--episodes", "4"]
+    assert main([*argv, "--out", str(experts / "point-wall-0.1.npz")]) == 0
+    grid = ["--out", str(tmp_path / "grid"), "--experts", str(experts), "--tasks", "point-wall",
+            "--methods", "gacl", "--noises", "0.1", "--seeds", "0"]  # fmt: skip
+    for pair in TINY:
+        grid += ["--set", pair]
+    assert mujoco_grid.main(["run", *grid, "--set", "loop.max_seconds=1e-6"]) == 0  # stops after iteration 1
+    results = mujoco_grid.results_of(tmp_path / "grid")[("point-wall", 0.0, "gacl")]  # point-wall has no noise option
+    assert results["stopped_early"] and results["iterations"] == 1
+    capsys.readouterr()
+    assert mujoco_grid.main(["table", "--out", str(tmp_path / "grid"), "--tasks", "point-wall"]) == 0
+    table = capsys.readouterr().out
+    assert "* (577.2" not in table and "*" in table.split("| gacl |")[1] and "1 it." in table
+    assert mujoco_grid.main(["run", *grid]) == 0  # not skipped: resumed to the whole budget
+    assert "resuming" in capsys.readouterr().out
+    results = mujoco_grid.results_of(tmp_path / "grid")[("point-wall", 0.0, "gacl")]  # point-wall has no noise option
+    assert not results["stopped_early"] and results["iterations"] == 2

@@ -93,6 +93,7 @@ class LoopConfig:
     nominal_buffer: int = 200  # nominal replay buffer in trajectories; 0 = off (authors' Gridworld: 1000)
     eval_episodes: int = 200  # fresh evaluation episodes per seed at the end
     forward_updates: int = 20  # MuJoCo: PPO updates per ICRL iteration (authors: 200k steps = 20 x 10,240)
+    max_seconds: float = 0.0  # stop after the first chunk that ends past this wall time; 0: no limit
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,6 +154,7 @@ def validate(config: TrainConfig) -> TrainConfig:
         ),
         (config.loop.nominal_episodes >= 1, f"nominal_episodes {config.loop.nominal_episodes} must be at least 1"),
         (config.loop.eval_episodes >= 1, f"eval_episodes {config.loop.eval_episodes} must be at least 1"),
+        (config.loop.max_seconds >= 0, f"max_seconds {config.loop.max_seconds} is negative"),
         (config.expert.episodes >= 1, f"expert episodes {config.expert.episodes} must be at least 1"),
         (
             config.constraint.learning_rate > 0,

@@ -153,7 +153,8 @@ def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
         cls = stored_config_class(Path(args.out))
         config = dataclasses.replace(load_run_config(Path(args.out), cls), resume=True, overwrite=False)
         length = "loop.updates" if cls is ForwardConfig else "loop.iterations"
-        return override(config, [f"{length}={args.iterations}"] if args.iterations else [])
+        # --set may change only loop.max_seconds here: prepare_directory refuses any other change
+        return override(config, ([f"{length}={args.iterations}"] if args.iterations else []) + args.set)
     if args.env in CONTINUOUS_ENVS and (args.method or "ppo-lag") in FORWARD_METHODS:
         return forward_train_config(args)
     if args.env in CONTINUOUS_ENVS:

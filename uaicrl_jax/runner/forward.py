@@ -10,6 +10,7 @@ and the CVaR of the episode cost) and plots/training_curves.png.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from datetime import datetime
 from pathlib import Path
@@ -95,7 +96,7 @@ def train_forward(config: ForwardConfig, log: Callable[[str], None] = print) -> 
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(config.out) if config.out else Path("runs") / f"{config.env.name}-{config.method}-{stamp}"
     config = dataclasses.replace(config, out=str(out))
-    prepare_directory(out, config, may_change=("loop", "updates"))
+    prepare_directory(out, config, length_field="updates")
     update, states = init_states(env, config)
     progress = driver.Progress(states, 0)
     if config.resume:
@@ -145,12 +146,24 @@ def restore_run(run_dir: Path):
     return config, env, progress.states
 
 
+def best_seed_index(run_dir: Path) -> int:
+    """Index of the seed whose evaluation in results.json has the lowest violation rate, then the
+    highest feasible reward; 0 for a run not yet evaluated."""
+    path = Path(run_dir) / "results.json"
+    if not path.is_file():
+        return 0
+    per_seed = json.loads(path.read_text())["per_seed"]
+    return min(range(len(per_seed)), key=lambda i: (per_seed[i]["violation_rate"], -per_seed[i]["feasible_reward"]))
+
+
 def expert_from_run(run_dir: Path, episodes: int, seed: int) -> tuple[dict, dict]:
-    """Demonstrations of the first seed's deterministic policy in a run's (noisy) env, with metadata."""
+    """Demonstrations of the deterministic policy of a run's best seed (`best_seed_index`) in the
+    run's (noisy) env, with metadata."""
     config, env, states = restore_run(Path(run_dir))
-    state = jax.tree.map(lambda x: x[0], states)
+    index = best_seed_index(run_dir)
+    state = jax.tree.map(lambda x: x[index], states)
     act = ppo_lag.act_deterministic(env, config.ppo, state)
     traj = jax.jit(lambda key: rollout_episodes(env, act, key, episodes, env.horizon))(jax.random.PRNGKey(seed))
     arrays, per_episode = experts.episode_arrays(traj)
-    maker = f"{config.method} (deterministic mean of seed {config.seeds[0]}, true constraint), run {run_dir}"
+    maker = f"{config.method} (deterministic mean of seed {config.seeds[index]}, true constraint), run {run_dir}"
     return arrays, experts.episode_meta(env, per_episode, seed, maker)

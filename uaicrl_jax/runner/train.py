@@ -66,22 +66,22 @@ def load_run_config(out: Path, cls: type = TrainConfig):
     return from_dict(cls, stored)
 
 
-def prepare_directory(out: Path, config, may_change: tuple[str, str] = ("loop", "iterations")) -> None:
+def prepare_directory(out: Path, config, length_field: str = "iterations") -> None:
     """Refuse to touch a user's files unless --overwrite or --resume says so; a resumed run must keep
-    its config except the `may_change` (section, field), its length."""
+    its config except its length (`loop.<length_field>`) and its wall-time limit (`loop.max_seconds`)."""
     occupied = out.exists() and any(out.iterdir())
     if config.resume:
         stored = load_run_config(out, type(config))
         mine, theirs = to_dict(dataclasses.replace(config, resume=False, overwrite=False)), to_dict(stored)
-        section, field = may_change
-        mine[section].pop(field), theirs[section].pop(field)
+        for field in (length_field, "max_seconds"):
+            mine["loop"].pop(field), theirs["loop"].pop(field)
         for key in ("out", "resume", "overwrite"):
             mine.pop(key), theirs.pop(key)
         if mine != theirs:
             differing = sorted(k for k in mine if mine[k] != theirs[k])
             raise TrainingError(
                 f"{str(out)!r} was started with a different config ({', '.join(differing)} differ); "
-                f"resume it with the same settings (only {section}.{field} may change)"
+                f"resume it with the same settings (only loop.{length_field} and loop.max_seconds may change)"
             )
         return
     if occupied and not config.overwrite:
@@ -171,11 +171,12 @@ def run(
     write_json(out / "config.json", run_record)
     progress = driver.run_chunks(
         program.chunk, progress, (params, expert_batch), config.loop.iterations, config.loop.iterations_per_call,
-        out, seeds, progress_line, log, on_chunk,
+        out, seeds, progress_line, log, on_chunk, max_seconds=config.loop.max_seconds,
     )  # fmt: skip
     states = progress.states
     states = jax.jit(jax.vmap(program.final_solve, in_axes=(0, None)))(states, params)
     results = evaluate(program, states, config, seeds, env)
+    results |= {"iterations": progress.done, "stopped_early": progress.stopped_early}
     write_json(out / "results.json", results)
     write_json(out / "timing.json", progress.timing())
     write_plots(program, states, config, env, expert_arrays, out)
@@ -230,7 +231,8 @@ def write_plots(program: icrl.AlgorithmOne, states, config: TrainConfig, env, ex
 def summary_table(results: dict, compile_seconds: float, run_seconds: float, out: Path) -> str:
     seeds = len(results["seeds"])
     lines = [
-        f"\n{results['method']} on {results['env']}: {seeds} seeds x {results['eval_episodes']} evaluation episodes",
+        f"\n{results['method']} on {results['env']}: {seeds} seeds x {results['eval_episodes']} evaluation episodes "
+        f"after {results['iterations']} iterations",
         f"{'metric':<18}{'mean':>10}{'std':>10}",
     ]
     lines += [f"{name:<18}{s['mean']:>10.3f}{s['std']:>10.3f}" for name, s in results["summary"].items()]
