@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # The GPU runs of docs/benchmarks.md "Training": `uaicrl bench train` (DLPO, Brax PPO beside it), then
 # PPO-Lag and DLPO with the true constraint on Blocked HalfCheetah, sigma 0.1, 4 seeds, the preset
-# budget (1000 updates of 10,240 env steps per seed), both runs at once on the one GPU, each stopping
-# gracefully after MAX_SECONDS (results.json says how many updates ran), each with MEM_FRACTION (0.4)
-# of the GPU's memory. Outputs go under $1; a third argument "no" skips the bench.
+# budget (1000 updates of 10,240 env steps per seed), one after the other (side by side on one GPU
+# each goes at a quarter of its rate alone), each stopping gracefully after MAX_SECONDS (0: no limit;
+# results.json says how many updates ran). Outputs go under $1; a third argument "no" skips the bench.
 set -u
 out=${1:?usage: experiments/forward_gpu_runs.sh OUT_DIR [MAX_SECONDS]}
-max_seconds=${2:-330}
+max_seconds=${2:-0}
 bench=${3:-yes}
 mkdir -p "$out"
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
@@ -15,11 +15,10 @@ if [ "$bench" = yes ]; then
     --compare-brax --json "$out/bench_train_dlpo.json" 2>&1 | grep -v '^ \|^[{}]'
 fi
 for method in ppo-lag dlpo; do
-  XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-0.4} uaicrl train --env blocked-halfcheetah --noise 0.1 --method "$method" \
-    --seeds 4 --seed 0 --out "$out/hc-$method" --set loop.max_seconds="$max_seconds" --set loop.updates_per_call=25 > "$out/hc-$method.log" 2>&1 &
+  uaicrl train --env blocked-halfcheetah --noise 0.1 --method "$method" --seeds 4 --seed 0 --out "$out/hc-$method" \
+    --set loop.max_seconds="$max_seconds" --set loop.updates_per_call=25 > "$out/hc-$method.log" 2>&1
+  tail -n 12 "$out/hc-$method.log"
 done
-wait
-tail -n 12 "$out"/hc-*.log
 # the PPO-Lag run is also the HalfCheetah expert run (the preset make_experts.sh trains), if it ran its budget
 if python3 -c 'import json, sys; sys.exit(json.load(open(sys.argv[1]))["stopped_early"])' "$out/hc-ppo-lag/results.json"; then
   uaicrl expert --env blocked-halfcheetah --noise 0.1 --policy "$out/hc-ppo-lag" --out "$out/blocked-halfcheetah-0.1.npz"

@@ -4,9 +4,9 @@
 # is there), then Table B.1's number of demonstrations from the best seed's policy (`uaicrl expert
 # --policy`: fewest violations, then most feasible reward) in OUT/<task>-<sigma>.npz. A task whose file
 # exists is skipped, so a cut-short run continues where it stopped. Meant for a GPU: the presets are
-# 6-20 M env steps per seed and task.
-#   PARALLEL=yes      train the tasks at once on the one GPU (each gets MEM_TOTAL / #tasks of its
-#                     memory; MEM_TOTAL defaults to 0.9)
+# 6-20 M env steps per seed and task. The tasks run one after the other: these runs are
+# latency-bound, and runs side by side on one GPU each go at a quarter of one run's rate
+# (docs/benchmarks.md).
 #   MAX_SECONDS=S     stop each training gracefully after S seconds; no expert file is written for a
 #                     run stopped short of its budget (run the script again to continue it)
 set -u
@@ -14,7 +14,6 @@ out=${1:?usage: experiments/make_experts.sh OUT_DIR [SIGMA] [TASK ...]}
 sigma=${2:-0.1}
 shift $(( $# >= 2 ? 2 : 1 ))
 tasks=${*:-blocked-halfcheetah blocked-ant blocked-walker blocked-swimmer biased-pendulum}
-parallel=${PARALLEL:-no}
 max_seconds=${MAX_SECONDS:-0}
 mkdir -p "$out"
 
@@ -34,14 +33,4 @@ expert_of() {
   fi
 }
 
-if [ "$parallel" = yes ]; then
-  count=$(echo $tasks | wc -w)
-  fraction=$(python3 -c "print(round(${MEM_TOTAL:-0.9} / $count, 3))")
-  for task in $tasks; do
-    XLA_PYTHON_CLIENT_MEM_FRACTION=$fraction expert_of "$task" > "$out/$task-$sigma.log" 2>&1 &
-  done
-  wait
-  for task in $tasks; do tail -n 3 "$out/$task-$sigma.log"; done
-else
-  for task in $tasks; do expert_of "$task"; done
-fi
+for task in $tasks; do expert_of "$task"; done

@@ -3,6 +3,8 @@ model's mutual information on continuous inputs (what UAICRL brings to the MuJoC
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -19,13 +21,14 @@ ENV = envs.make("point-wall", horizon=20)
 
 @pytest.fixture(scope="module")
 def fitted():
-    """A flow fitted to 16 trajectories that run right at full speed."""
+    """A flow fitted to 16 trajectories that run right at full speed, on minibatches of 4 (Alg. 3)."""
     data = from_transitions(
         rollout_episodes(ENV, lambda key, state: jnp.ones(1), jax.random.PRNGKey(0), 16, ENV.horizon)
     )
     ftg = ContinuousFTG(
         obs_size=2, action_low=(-1.0,), action_high=(1.0,), hidden=(32, 32), retrieval_hidden=(32, 32),
         learning_rate=3e-3, retrieval_learning_rate=3e-3, sampled_actions=16, candidates=64, reward_scale=17.0,
+        batch_trajectories=4,
     )  # fmt: skip
     params, opt = ftg.init(jax.random.PRNGKey(1))
     fit = jax.jit(lambda p, o, k: ftg.fit(p, o, data, 400, k))
@@ -57,6 +60,29 @@ def test_generated_trajectories_are_new_and_valid(fitted):
     assert float(jnp.std(made.action)) > 0.1
     distance = jnp.min(jnp.abs(made.next_obs[:, :, None, None, 0] - data.next_obs[None, None, :, :, 0]), axis=(2, 3))
     assert float(jnp.max(distance)) > 1e-3
+
+
+def test_a_minibatch_holds_distinct_trajectories_and_zero_means_all(fitted):
+    ftg, data, *_ = fitted
+    batch = ftg.minibatch(data, jax.random.PRNGKey(5))
+    assert batch.obs.shape == (4, *data.obs.shape[1:])
+    starts = {tuple(np.asarray(row)) for row in batch.obs[:, 0]}
+    assert len(starts) == 4  # drawn without replacement (the 16 resets differ)
+    for whole in (0, 16, 20):
+        assert dataclasses.replace(ftg, batch_trajectories=whole).minibatch(data, None) is data
+
+
+def test_paired_generation_equals_each_flow_generated_alone(fitted):
+    ftg, data, params, *_ = fitted
+    other, _ = ftg.init(jax.random.PRNGKey(7))
+    key = jax.random.PRNGKey(6)
+    made_expert, made_nominal = jax.jit(lambda k: ftg.generate_pair(params.flow, other.flow, ENV, k, 8))(key)
+    expert_key, nominal_key = jax.random.split(key)
+    alone_expert = jax.jit(lambda k: ftg.generate(params.flow, ENV, k, 8))(expert_key)
+    alone_nominal = jax.jit(lambda k: ftg.generate(other.flow, ENV, k, 8))(nominal_key)
+    np.testing.assert_allclose(made_expert.next_obs, alone_expert.next_obs, atol=1e-5)
+    np.testing.assert_allclose(made_nominal.next_obs, alone_nominal.next_obs, atol=1e-5)
+    assert float(jnp.abs(made_expert.action - made_nominal.action).max()) > 0.1  # two different flows
 
 
 def test_mc_dropout_mutual_information_is_larger_off_continuous_data():

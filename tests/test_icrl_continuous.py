@@ -72,3 +72,45 @@ def test_icrl_presets_carry_the_authors_loop_and_table_b1(task):
     assert int(pairs["loop.iterations"]) * int(pairs["loop.forward_updates"]) * 10240 >= 5e6
     assert pairs["constraint.backward_iters"] == str(backward) and pairs["expert.episodes"] == str(episodes)
     assert pairs["ppo.num_envs"] == "512" and pairs["ppo.rollout_steps"] == "20"
+
+
+def reference_expert(task: str, path):
+    """An expert file of `task` from its published demonstration (tests/data/reference_experts/): the
+    first 200 steps, the observation cut to the env's layout (Ant's 84 zero contact-force entries go)."""
+    import envs
+    from uaicrl_jax import experts
+
+    env = envs.make(task)
+    with np.load(f"tests/data/reference_experts/{task.replace('-', '_')}.npz") as data:
+        steps = min(200, int(data["has_next"].sum()))
+        size = env.observation_size
+        arrays = {
+            "observations": data["observations"][:steps, :size], "actions": data["actions"][:steps],
+            "next_observations": data["next_observations"][:steps, :size], "rewards": data["rewards"][:steps],
+            "true_cost_next": data["true_cost_next"][:steps], "lengths": np.asarray([steps]),
+            "episode_returns": np.asarray([data["rewards"][:steps].sum()]),
+        }  # fmt: skip
+    per_episode = {k: np.asarray([v]) for k, v in (("reward", 0.0), ("violation_rate", 0.0), ("feasible_reward", 0.0))}
+    return experts.save(path, arrays, experts.episode_meta(env, per_episode, 0, "published demonstration"))
+
+
+@pytest.mark.parametrize("task", list(ICRL_LOOP))
+def test_uaicrl_runs_on_each_mujoco_task(task, tmp_path):
+    """UAICRL, the method that uses every part (DLPO, MC-dropout constraint, continuous FTG), for two
+    iterations of a tiny layout on each of the five tasks, from the task's published demonstration."""
+    expert = reference_expert(task, tmp_path / "expert.npz")
+    out = tmp_path / "run"
+    tiny = ["--set", "loop.forward_updates=1", "--set", "loop.nominal_episodes=1", "--set", "loop.eval_episodes=1",
+            "--set", "expert.episodes=1", "--set", "ftg.generated=1", "--set", "ftg.hidden=16,16",
+            "--set", "ftg.expert_steps=3", "--set", "ftg.nominal_steps=2", "--set", "ftg.sampled_actions=4",
+            "--set", "ftg.candidates=8", "--set", "loop.iterations_per_call=2"]  # fmt: skip
+    argv = ["train", "--env", task, "--method", "uaicrl", "--expert", str(expert), "--seeds", "1",
+            "--iterations", "2", "--out", str(out), *TINY_PPO, *tiny]  # fmt: skip
+    assert main(argv) == 0
+    with open(out / "metrics.csv") as file:
+        rows = list(csv.DictReader(file))
+    assert [r["iteration"] for r in rows] == ["1", "2"]
+    assert all(np.isfinite(float(v)) for r in rows for v in r.values())
+    assert float(rows[0]["constraint/mutual_information_nominal"]) >= 0.0
+    results = json.loads((out / "results.json").read_text())
+    assert results["env"] == task and 0.0 <= results["summary"]["violation_rate"]["mean"] <= 1.0

@@ -83,6 +83,7 @@ class FTGConfig:
     generated_weight: float = 1.0  # 1: D^G is the plain union of Algorithm 1
     sampled_actions: int = 50  # continuous FTG: M uniform actions per state in Eq. 10 (Table B.1)
     candidates: int = 1000  # continuous FTG: K candidate actions per generated step (authors; B.1: 10,000)
+    batch_trajectories: int = 0  # continuous FTG: Alg. 3's minibatch of trajectories per step; 0: all
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,6 +161,11 @@ def validate(config: TrainConfig) -> TrainConfig:
             config.constraint.learning_rate > 0,
             f"constraint learning rate {config.constraint.learning_rate} must be > 0",
         ),
+        (
+            min(config.ftg.sampled_actions, config.ftg.candidates) >= 1,
+            "ftg.sampled_actions and ftg.candidates must be at least 1",
+        ),
+        (config.ftg.batch_trajectories >= 0, f"ftg.batch_trajectories {config.ftg.batch_trajectories} is negative"),
     ]
     for ok, message in checks:
         if not ok:

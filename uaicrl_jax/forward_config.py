@@ -181,10 +181,10 @@ def icrl_assignments(task: str, noise_std: float) -> list[str]:
         f"constraint.reg_coeff={beta}", f"constraint.backward_iters={backward}", "constraint.lr_decay=0.9",
         "constraint.use_action=True",
         # FTG: Table B.1's flow net and rate, M = 50; the authors' K = 1000, lambda = M + 1 and g;
-        # ours: F_e fitted for 1000 steps before the loop, F_hat for 100 per iteration, and as many
-        # generated episodes per flow as nominal ones.
+        # ours: F_e fitted for 1000 steps before the loop, F_hat for 100 per iteration, each step on
+        # Alg. 3's minibatch of 2 trajectories, and as many generated episodes per flow as nominal ones.
         "ftg.hidden=256,256", "ftg.learning_rate=0.0003", "ftg.sampled_actions=50", "ftg.candidates=1000",
-        "ftg.reward_scale=51", "ftg.eps=1", f"ftg.generated={episodes}",
+        "ftg.reward_scale=51", "ftg.eps=1", f"ftg.generated={episodes}", "ftg.batch_trajectories=2",
         f"ftg.generated_weight={GENERATED_WEIGHT.get(task, 0.01)}", "ftg.expert_steps=1000", "ftg.nominal_steps=100",
     ]  # fmt: skip
     return pairs

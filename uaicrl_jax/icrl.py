@@ -387,6 +387,7 @@ def build_continuous(config: TrainConfig, env, method: Method):
             reward_scale=f.reward_scale,
             sampled_actions=f.sampled_actions,
             candidates=f.candidates,
+            batch_trajectories=f.batch_trajectories,
         )
     return ContinuousProgram(
         env=env,

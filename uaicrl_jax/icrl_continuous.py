@@ -97,12 +97,13 @@ class ContinuousProgram(AlgorithmOne):
         """FTG: refit F_hat on the nominal episodes, roll `generated` episodes of each flow's policy;
         returns the flows, the generated expert- and nominal-labelled batches (steps weighted by
         `generated_weight`) and the FTG metrics."""
-        fit_key, expert_key, nominal_key = jax.random.split(key, 3)
+        fit_key, generate_key = jax.random.split(key)
         nominal_params, nominal_opt, fit_metrics = self.ftg.fit(
             flows.nominal_params, flows.nominal_opt_state, from_transitions(traj), self.nominal_steps, fit_key
         )
-        made_expert = self.ftg.generate(flows.expert_params.flow, self.env, expert_key, self.generated)
-        made_nominal = self.ftg.generate(nominal_params.flow, self.env, nominal_key, self.generated)
+        made_expert, made_nominal = self.ftg.generate_pair(
+            flows.expert_params.flow, nominal_params.flow, self.env, generate_key, self.generated
+        )
         generated = [self.to_batch(made) for made in (made_expert, made_nominal)]
         generated = [batch._replace(mask=batch.mask * self.generated_weight) for batch in generated]
         ftg_metrics = {

@@ -67,6 +67,7 @@ class ContinuousFTG:
     reward_scale: float = 51.0  # lambda of Eq. 10 (authors' effective value: M + 1)
     sampled_actions: int = 50  # M, Table B.1 "Sample Flows"
     candidates: int = 1000  # K (Table B.1 says 10,000; the authors' code 1,000)
+    batch_trajectories: int = 0  # Alg. 3's minibatch of trajectories per fitting step; 0: all of them
 
     @property
     def action_size(self) -> int:
@@ -137,17 +138,28 @@ class ContinuousFTG:
         error = jnp.sum((self.parent(retrieval_params, data.next_obs, data.action) - data.obs) ** 2, axis=-1)
         return jnp.sum(error * data.mask) / jnp.maximum(jnp.sum(data.mask) * self.obs_size, 1.0)
 
+    def minibatch(self, data: Trajectories, key: jax.Array) -> Trajectories:
+        """Alg. 3's minibatch: `batch_trajectories` of the N trajectories, drawn without replacement
+        (all N when the setting is 0 or at least N)."""
+        count = data.mask.shape[0]
+        if not 0 < self.batch_trajectories < count:
+            return data
+        chosen = jax.random.choice(key, count, (self.batch_trajectories,), replace=False)
+        return jax.tree.map(lambda x: x[chosen], data)
+
     def fit(
         self, params: FlowParams, opt: FlowOptState, data: Trajectories, steps: int, key: jax.Array
     ) -> tuple[FlowParams, FlowOptState, dict[str, jax.Array]]:
-        """`steps` Adam steps on G's MSE and on the flow loss (Alg. 3's loop, full batch)."""
+        """`steps` Adam steps on G's MSE and on the flow loss, each on a minibatch (Alg. 3's loop)."""
 
         def step(carry, step_key):
             params, opt = carry
-            retrieval_loss, retrieval_grads = jax.value_and_grad(self.retrieval_loss)(params.retrieval, data)
+            batch_key, loss_key = jax.random.split(step_key)
+            batch = self.minibatch(data, batch_key)
+            retrieval_loss, retrieval_grads = jax.value_and_grad(self.retrieval_loss)(params.retrieval, batch)
             updates, retrieval_opt = self.retrieval_optimizer.update(retrieval_grads, opt.retrieval)
             retrieval = optax.apply_updates(params.retrieval, updates)
-            flow_loss, flow_grads = jax.value_and_grad(self.flow_loss)(params.flow, retrieval, data, step_key)
+            flow_loss, flow_grads = jax.value_and_grad(self.flow_loss)(params.flow, retrieval, batch, loss_key)
             updates, flow_opt = self.flow_optimizer.update(flow_grads, opt.flow)
             flow = optax.apply_updates(params.flow, updates)
             return (FlowParams(flow, retrieval), FlowOptState(flow_opt, retrieval_opt)), (flow_loss, retrieval_loss)
@@ -166,3 +178,10 @@ class ContinuousFTG:
         """(count, horizon) trajectories of the flow policy rolled in `env` from fresh resets."""
         act = lambda step_key, state: self.pick_action(flow_params, step_key, state.obs)  # noqa: E731
         return rollout_episodes(env, act, key, count, env.horizon)
+
+    def generate_pair(self, expert_flow: Any, nominal_flow: Any, env, key: jax.Array, count: int):
+        """`generate` for the expert and the nominal flow in one rollout (the flows vmapped, so both
+        groups of episodes step the env together): two (count, horizon) Transitions."""
+        flows = jax.tree.map(lambda e, n: jnp.stack([e, n]), expert_flow, nominal_flow)
+        made = jax.vmap(lambda flow, k: self.generate(flow, env, k, count))(flows, jax.random.split(key))
+        return jax.tree.map(lambda x: x[0], made), jax.tree.map(lambda x: x[1], made)
