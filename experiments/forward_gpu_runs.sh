@@ -21,6 +21,7 @@ for method in ppo-lag dlpo; do
 done
 # the PPO-Lag run is also the HalfCheetah expert run (the preset make_experts.sh trains), if it ran its budget
 if python3 -c 'import json, sys; sys.exit(json.load(open(sys.argv[1]))["stopped_early"])' "$out/hc-ppo-lag/results.json"; then
-  uaicrl expert --env blocked-halfcheetah --noise 0.1 --policy "$out/hc-ppo-lag" --out "$out/blocked-halfcheetah-0.1.npz"
+  uaicrl expert --env blocked-halfcheetah --noise 0.1 --policy "$out/hc-ppo-lag" --feasible-only \
+    --out "$out/blocked-halfcheetah-0.1.npz"
 fi
 rm -rf "$out"/hc-*/checkpoints  # large (mjx.Data of every env); the metrics, results and plots stay

@@ -2,7 +2,8 @@
 # The expert files of the MuJoCo tasks at one noise level (default 0.1). For each task: the PPO-Lag
 # preset with the true constraint, 4 seeds in one program (OUT/<task>-<sigma>-ppo-lag/, resumed if it
 # is there), then Table B.1's number of demonstrations from the best seed's policy (`uaicrl expert
-# --policy`: fewest violations, then most feasible reward) in OUT/<task>-<sigma>.npz. A task whose file
+# --policy --feasible-only`: fewest violations, then most feasible reward; only episodes that never
+# pay the true cost) in OUT/<task>-<sigma>.npz. A task whose file
 # exists is skipped, so a cut-short run continues where it stopped. Meant for a GPU: the presets are
 # 6-20 M env steps per seed and task. The tasks run one after the other: these runs are
 # latency-bound, and runs side by side on one GPU each go at a quarter of one run's rate
@@ -27,7 +28,7 @@ expert_of() {
       --set loop.max_seconds="$max_seconds" || return
   fi
   if python3 -c 'import json, sys; sys.exit(json.load(open(sys.argv[1]))["stopped_early"])' "$run/results.json"; then
-    uaicrl expert --env "$task" --noise "$sigma" --policy "$run" --out "$file"
+    uaicrl expert --env "$task" --noise "$sigma" --policy "$run" --feasible-only --out "$file"
   else
     echo "$task: training stopped at MAX_SECONDS before its budget; run the script again to continue"
   fi

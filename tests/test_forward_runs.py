@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from uaicrl_jax.forward_config import TASK_VALUES, forward_config, preset
+from uaicrl_jax.rollout import Transition
 from uaicrl_jax.runner.cli import main
-from uaicrl_jax.runner.forward import best_seed_index, upper_tail_mean
+from uaicrl_jax.runner.driver import TrainingError
+from uaicrl_jax.runner.forward import best_seed_index, first_feasible, upper_tail_mean
 
 TINY = [
     "--env", "point-wall", "--seeds", "2", "--iterations", "4",
@@ -68,6 +70,25 @@ def test_expert_from_a_run_has_the_requested_episodes_and_metadata(tmp_path, cap
     assert meta["env"] == "point-wall" and meta["count"] == 3 and "ppo-lag" in meta["solver"]
     best = json.loads((run / "results.json").read_text())["seeds"][best_seed_index(run)]
     assert f"seed {best}," in meta["solver"]
+
+
+def test_feasible_only_keeps_the_first_episodes_that_never_pay_the_cost():
+    cost = np.zeros((5, 3), np.float32)
+    cost[1, 2] = cost[3, 0] = 1.0  # episodes 1 and 3 violate
+    ones = np.ones((5, 3), np.float32)
+    index = np.arange(5, dtype=np.float32)[:, None] * ones  # marks which episode a row came from
+    traj = Transition(obs=index[..., None], action=index[..., None], reward=ones, cost=cost, terminated=0 * ones,
+                      truncated=0 * ones, next_obs=index[..., None], valid=ones)  # fmt: skip
+    kept, violation_rate = first_feasible(traj, 3, "the test")
+    assert kept.obs[:, 0, 0].tolist() == [0.0, 2.0, 4.0] and float(kept.cost.sum()) == 0.0
+    assert violation_rate == 0.4
+    with pytest.raises(TrainingError, match="only 3 of 5 episodes of the test respect the true constraint"):
+        first_feasible(traj, 4, "the test")
+
+
+def test_feasible_only_is_refused_for_the_gridworld(tmp_path, capsys):
+    assert main(["expert", "--feasible-only", "--out", str(tmp_path / "g.npz")]) == 2
+    assert "--feasible-only is for the continuous tasks, not for env 'gridworld'" in capsys.readouterr().err
 
 
 def test_the_expert_seed_is_the_one_with_fewest_violations_then_most_feasible_reward(tmp_path):

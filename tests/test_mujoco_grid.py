@@ -3,6 +3,8 @@ a second call skips them, and the table and the curves are made from what the ce
 
 from __future__ import annotations
 
+import pytest
+
 from experiments import mujoco_grid
 from uaicrl_jax.runner.cli import main
 
@@ -11,18 +13,29 @@ TINY = ["ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.minibatches=2", "loop.for
         "loop.iterations_per_call=1"]  # fmt: skip
 
 
-def test_grid_runs_resumes_and_reports(tmp_path, capsys):
-    experts = tmp_path / "experts"
+@pytest.fixture(scope="module")
+def experts(tmp_path_factory):
+    """A folder with point-wall's expert file, from a tiny PPO-Lag run."""
+    root = tmp_path_factory.mktemp("grid-expert")
     run = ["train", "--env", "point-wall", "--method", "ppo-lag", "--seeds", "1", "--iterations", "2",
-           "--out", str(tmp_path / "run"), "--set", "ppo.num_envs=8", "--set", "ppo.rollout_steps=16",
+           "--out", str(root / "run"), "--set", "ppo.num_envs=8", "--set", "ppo.rollout_steps=16",
            "--set", "ppo.minibatches=2"]  # fmt: skip
     assert main(run) == 0
-    argv = ["expert", "--env", "point-wall", "--policy", str(tmp_path / "run"), "--episodes", "4"]
-    assert main([*argv, "--out", str(experts / "point-wall-0.1.npz")]) == 0
-    grid = ["--out", str(tmp_path / "grid"), "--experts", str(experts), "--tasks", "point-wall",
-            "--methods", "icrl", "bc2l", "--noises", "0.1", "0.01", "--seeds", "0", "1"]  # fmt: skip
+    argv = ["expert", "--env", "point-wall", "--policy", str(root / "run"), "--episodes", "4"]
+    assert main([*argv, "--out", str(root / "experts" / "point-wall-0.1.npz")]) == 0
+    return root / "experts"
+
+
+def grid_args(grid, experts, methods, noises, seeds) -> list[str]:
+    argv = ["--out", str(grid), "--experts", str(experts), "--tasks", "point-wall", "--methods", *methods,
+            "--noises", *noises, "--seeds", *seeds]  # fmt: skip
     for pair in TINY:
-        grid += ["--set", pair]
+        argv += ["--set", pair]
+    return argv
+
+
+def test_grid_runs_resumes_and_reports(tmp_path, experts, capsys):
+    grid = grid_args(tmp_path / "grid", experts, ["icrl", "bc2l"], ["0.1", "0.01"], ["0", "1"])
     assert mujoco_grid.main(["run", *grid]) == 0
     printed = capsys.readouterr().out
     assert "run " in printed and "no expert file" in printed  # sigma 0.01 has no expert file
@@ -36,26 +49,17 @@ def test_grid_runs_resumes_and_reports(tmp_path, capsys):
     assert (tmp_path / "grid" / "curves_point-wall-0.1.png").stat().st_size > 0
 
 
-def test_a_cell_stopped_by_its_wall_time_limit_is_marked_and_resumed(tmp_path, capsys):
-    experts = tmp_path / "experts"
-    run = ["train", "--env", "point-wall", "--method", "ppo-lag", "--seeds", "1", "--iterations", "2",
-           "--out", str(tmp_path / "run"), "--set", "ppo.num_envs=8", "--set", "ppo.rollout_steps=16",
-           "--set", "ppo.minibatches=2"]  # fmt: skip
-    assert main(run) == 0
-    argv = ["expert", "--env", "point-wall", "--policy", str(tmp_path / "run"), "--episodes", "4"]
-    assert main([*argv, "--out", str(experts / "point-wall-0.1.npz")]) == 0
-    grid = ["--out", str(tmp_path / "grid"), "--experts", str(experts), "--tasks", "point-wall",
-            "--methods", "gacl", "--noises", "0.1", "--seeds", "0"]  # fmt: skip
-    for pair in TINY:
-        grid += ["--set", pair]
+def test_a_cell_stopped_by_its_wall_time_limit_is_marked_and_resumed(tmp_path, experts, capsys):
+    grid = grid_args(tmp_path / "grid", experts, ["gacl"], ["0.1"], ["0"])
     assert mujoco_grid.main(["run", *grid, "--set", "loop.max_seconds=1e-6"]) == 0  # stops after iteration 1
-    results = mujoco_grid.results_of(tmp_path / "grid")[("point-wall", 0.0, "gacl")]  # point-wall has no noise option
+    cell = ("point-wall", 0.0, "gacl")  # point-wall has no noise option
+    results = mujoco_grid.results_of(tmp_path / "grid")[cell]
     assert results["stopped_early"] and results["iterations"] == 1
     capsys.readouterr()
     assert mujoco_grid.main(["table", "--out", str(tmp_path / "grid"), "--tasks", "point-wall"]) == 0
     table = capsys.readouterr().out
-    assert "* (577.2" not in table and "*" in table.split("| gacl |")[1] and "1 it." in table
+    assert "*" in table.split("| gacl |")[1] and "1 it." in table and "stopped by its wall-time limit" in table
     assert mujoco_grid.main(["run", *grid]) == 0  # not skipped: resumed to the whole budget
     assert "resuming" in capsys.readouterr().out
-    results = mujoco_grid.results_of(tmp_path / "grid")[("point-wall", 0.0, "gacl")]  # point-wall has no noise option
+    results = mujoco_grid.results_of(tmp_path / "grid")[cell]
     assert not results["stopped_early"] and results["iterations"] == 2

@@ -76,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
     expert.add_argument("--episodes", type=int, help="demonstrations (default: 20 Gridworld, Table B.1 MuJoCo)")
     expert.add_argument("--policy", help="MuJoCo: a `uaicrl train` run directory to take the policy from")
     expert.add_argument("--seed", type=int, default=0, help="sampling seed (default: 0)")
+    expert.add_argument(
+        "--feasible-only", action="store_true", help="MuJoCo: keep only episodes that never pay the true cost"
+    )
     expert.add_argument("--out", required=True, help="output .npz file")
     expert.add_argument("--overwrite", action="store_true", help="replace an existing file")
 
@@ -205,7 +208,7 @@ def continuous_expert(args: argparse.Namespace, episodes: int) -> tuple[dict, di
         )
         print(f"training the PPO-Lag expert in {run_dir} (the preset's budget; pass --policy RUN to reuse a run)")
         forward.train_forward(config)
-    return forward.expert_from_run(run_dir, episodes, args.seed)
+    return forward.expert_from_run(run_dir, episodes, args.seed, args.feasible_only)
 
 
 def run_expert(args: argparse.Namespace) -> None:
@@ -219,6 +222,8 @@ def run_expert(args: argparse.Namespace) -> None:
     )
     if episodes < 1:
         raise ConfigError(f"--episodes {episodes} must be at least 1")
+    if args.feasible_only and args.env not in CONTINUOUS_ENVS:
+        raise ConfigError(f"--feasible-only is for the continuous tasks, not for env {args.env!r}")
     if args.env in CONTINUOUS_ENVS:
         arrays, meta = continuous_expert(args, episodes)
     else:

@@ -23,7 +23,7 @@ import numpy as np
 from uaicrl_jax import experts, metrics, ppo_lag
 from uaicrl_jax.config import to_dict
 from uaicrl_jax.forward_config import ForwardConfig
-from uaicrl_jax.rollout import rollout_episodes
+from uaicrl_jax.rollout import Transition, rollout_episodes
 from uaicrl_jax.runner import driver, plots
 from uaicrl_jax.runner.logging import progress_line, read_metrics, write_json
 from uaicrl_jax.runner.train import EVAL_STREAM, load_run_config, make_env, prepare_directory, seed_summary, versions
@@ -156,14 +156,36 @@ def best_seed_index(run_dir: Path) -> int:
     return min(range(len(per_seed)), key=lambda i: (per_seed[i]["violation_rate"], -per_seed[i]["feasible_reward"]))
 
 
-def expert_from_run(run_dir: Path, episodes: int, seed: int) -> tuple[dict, dict]:
+FEASIBLE_OVERSAMPLE = 4  # --feasible-only rolls this many times the requested episodes to pick from
+
+
+def expert_from_run(run_dir: Path, episodes: int, seed: int, feasible_only: bool = False) -> tuple[dict, dict]:
     """Demonstrations of the deterministic policy of a run's best seed (`best_seed_index`) in the
-    run's (noisy) env, with metadata."""
+    run's (noisy) env, with metadata. With `feasible_only`, the first `episodes` of
+    FEASIBLE_OVERSAMPLE x as many that never pay the true cost."""
     config, env, states = restore_run(Path(run_dir))
     index = best_seed_index(run_dir)
     state = jax.tree.map(lambda x: x[index], states)
     act = ppo_lag.act_deterministic(env, config.ppo, state)
-    traj = jax.jit(lambda key: rollout_episodes(env, act, key, episodes, env.horizon))(jax.random.PRNGKey(seed))
-    arrays, per_episode = experts.episode_arrays(traj)
+    sampled = episodes * FEASIBLE_OVERSAMPLE if feasible_only else episodes
+    traj = jax.jit(lambda key: rollout_episodes(env, act, key, sampled, env.horizon))(jax.random.PRNGKey(seed))
     maker = f"{config.method} (deterministic mean of seed {config.seeds[index]}, true constraint), run {run_dir}"
-    return arrays, experts.episode_meta(env, per_episode, seed, maker)
+    extra = {}
+    if feasible_only:
+        traj, violation_rate = first_feasible(traj, episodes, f"run {str(run_dir)!r}")
+        extra = {"feasible_only": True, "sampled_episodes": sampled, "sampled_violation_rate": violation_rate}
+    arrays, per_episode = experts.episode_arrays(traj)
+    return arrays, experts.episode_meta(env, per_episode, seed, maker) | extra
+
+
+def first_feasible(traj: Transition, episodes: int, source: str) -> tuple[Transition, float]:
+    """The first `episodes` of the (E, T) episodes that never pay the true cost, in order, and the
+    violation rate of all E."""
+    violated = np.asarray(metrics.per_episode(traj)["violation_rate"]) > 0
+    kept = np.flatnonzero(~violated)[:episodes]
+    if kept.size < episodes:
+        raise driver.TrainingError(
+            f"only {kept.size} of {violated.size} episodes of {source} respect the true constraint; "
+            f"ask for at most {kept.size} --episodes, or drop --feasible-only"
+        )
+    return jax.tree.map(lambda x: x[kept], traj), float(violated.mean())
