@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from uaicrl_jax.config import ConfigError, method_config
-from uaicrl_jax.forward_config import FORWARD_ENVS, icrl_assignments
+from uaicrl_jax.forward_config import FORWARD_ENVS, icrl_preset_pairs
 from uaicrl_jax.runner import plots
 from uaicrl_jax.runner.logging import read_metrics
 
@@ -71,8 +71,7 @@ def run(args: argparse.Namespace) -> int:
                     print(f"skip {where}: no expert file {expert} (experiments/make_experts.sh)", flush=True)
                     continue
                 resume = (where / "config.json").is_file()
-                pairs = [f"env.name={task}", f"env.noise_std={noise}", "env.observation=state",
-                         *icrl_assignments(task, noise), f"seeds={','.join(str(s) for s in args.seeds)}",
+                pairs = [*icrl_preset_pairs(task, noise, "gaussian", ",".join(str(s) for s in args.seeds)),
                          f"expert.path={expert}", f"out={where}", f"resume={resume}", *args.set]  # fmt: skip
                 print(f"run {where}", flush=True)
                 train(method_config(method, pairs))

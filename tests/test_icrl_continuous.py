@@ -114,3 +114,19 @@ def test_uaicrl_runs_on_each_mujoco_task(task, tmp_path):
     assert float(rows[0]["constraint/mutual_information_nominal"]) >= 0.0
     results = json.loads((out / "results.json").read_text())
     assert results["env"] == task and 0.0 <= results["summary"]["violation_rate"]["mean"] <= 1.0
+
+
+def test_bench_icrl_times_every_phase_of_an_iteration(expert_file, tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    argv = ["bench", "icrl", "--env", "point-wall", "--expert", str(expert_file), "--seeds", "2", "--repeats", "1",
+            "--json", str(out), *TINY_PPO, *TINY_LOOP, *TINY_FTG]  # fmt: skip
+    assert main(argv) == 0
+    result = json.loads(out.read_text())
+    assert list(result["phases"]) == ["init", "forward", "sample", "augment", "backward", "iteration"]
+    assert all(t["run_s"] > 0 and t["compile_s"] > 0 for t in result["phases"].values())
+    assert result["env_steps_per_iteration"] == 2 * (2 * 8 * 16 + 4 * 50)  # seeds x (forward + nominal steps)
+    expected = result["phases"]["init"]["run_s"] + result["iterations"] * result["phases"]["iteration"]["run_s"]
+    assert result["projected_run_s"] == pytest.approx(expected)
+    assert "iterations would take about" in capsys.readouterr().out
+    assert main(["bench", "icrl", "--env", "point-wall", "--method", "ppo-lag", "--expert", str(expert_file)]) == 2
+    assert "bench icrl times an ICRL-family method on a continuous task, not 'ppo-lag'" in capsys.readouterr().err

@@ -188,3 +188,9 @@ def icrl_assignments(task: str, noise_std: float) -> list[str]:
         f"ftg.generated_weight={GENERATED_WEIGHT.get(task, 0.01)}", "ftg.expert_steps=1000", "ftg.nominal_steps=100",
     ]  # fmt: skip
     return pairs
+
+
+def icrl_preset_pairs(task: str, noise_std: float, noise_mode: str, seeds: str) -> list[str]:
+    """The settings an ICRL-family run on a continuous task starts from: env, preset, seeds ("0,1,...")."""
+    return [f"env.name={task}", f"env.noise_std={noise_std}", f"env.noise_mode={noise_mode}",
+            "env.observation=state", *icrl_assignments(task, noise_std), f"seeds={seeds}"]  # fmt: skip

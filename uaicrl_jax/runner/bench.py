@@ -11,6 +11,10 @@ the same process with the same program (`--compare-brax`), as the number to beat
 task's preset, seeds vmapped, compile apart; with `--compare-brax`, Brax's own PPO trainer
 (`brax.training.agents.ppo`) on the same env in the same process, batch layout matched: the same
 envs, unroll length, minibatches and epochs per update.
+
+`bench icrl`: where an iteration of Algorithm 1 spends its time on a continuous task: each phase
+(init with F_e's fit, forward, sample, FTG augment, backward, and the whole iteration) compiled and
+timed apart, seeds vmapped, with the preset of `icrl_assignments`.
 """
 
 from __future__ import annotations
@@ -242,4 +246,70 @@ def print_train_result(result: dict[str, Any], out: str | None) -> None:
     if "brax_ppo" in result:
         brax = result["brax_ppo"]
         print(f"brax ppo on {result['env']}: {brax['env_steps_per_s']:,.0f} env steps/s (its training/sps)")
+    emit_json(result, out)
+
+
+def timed(fn, args: tuple, repeats: int) -> tuple[Any, dict[str, float]]:
+    """fn(*args) jitted: its output, compile time and the best of `repeats` timed runs."""
+    start = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    compile_s = time.perf_counter() - start
+    out = jax.block_until_ready(compiled(*args))  # first run: allocation and transfers
+    run_times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        run_times.append(time.perf_counter() - start)
+    return out, {"compile_s": compile_s, "run_s": min(run_times)}
+
+
+def bench_icrl(config, repeats: int) -> dict[str, Any]:
+    """Per-phase times of one ICRL iteration of `config` (a TrainConfig on a continuous task)."""
+    from uaicrl_jax import experts, icrl
+    from uaicrl_jax.runner.train import make_env
+
+    if repeats < 1:
+        raise ValueError(f"--repeats {repeats} must be at least 1")
+    env = make_env(config)
+    arrays, _, _ = experts.load_or_make(env, config.expert.path, config.expert.episodes, 0, config.solver)
+    expert = experts.to_batch(env, arrays)
+    program = icrl.build(config, env).with_expert(arrays)
+    params = icrl.dynamic_params(config)
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(config.seeds))
+    phases = {}
+    states, phases["init"] = timed(jax.vmap(program.init, in_axes=(0, None)), (keys, expert), 1)
+    forward = jax.vmap(program.forward, in_axes=(0, 0, None))
+    (solver, _, _), phases["forward"] = timed(forward, (states.solver, states.constraint_params, params), repeats)
+    traj, phases["sample"] = timed(jax.vmap(program.sample), (solver, keys), repeats)
+    expert_sets = jax.tree.map(lambda x: jnp.broadcast_to(x, (len(config.seeds), *x.shape)), expert)
+    nominal_sets = jax.vmap(program.to_batch)(traj)
+    if program.ftg is not None:
+        augment = jax.vmap(program.augment, in_axes=(0, 0, None, 0))
+        _, phases["augment"] = timed(augment, (states.flows, traj, expert, keys), repeats)
+    fit = jax.vmap(program.constraint.fit)
+    _, phases["backward"] = timed(
+        fit, (states.constraint_params, states.constraint_opt_state, expert_sets, nominal_sets, keys), repeats
+    )
+    _, phases["iteration"] = timed(program.chunk(1), (states, params, expert), repeats)
+    seeds, ppo, loop = len(config.seeds), config.ppo, config.loop
+    env_steps = seeds * (loop.forward_updates * ppo.num_envs * ppo.rollout_steps + loop.nominal_episodes * env.horizon)
+    iteration_s = phases["iteration"]["run_s"]
+    return {
+        "env": env.name, "method": config.method, "seeds": seeds, "phases": phases,
+        "env_steps_per_iteration": env_steps, "env_steps_per_s": env_steps / iteration_s,
+        "iterations": loop.iterations,
+        "projected_run_s": phases["init"]["run_s"] + loop.iterations * iteration_s,
+        "device": device_description(), "versions": package_versions(BENCH_PACKAGES),
+    }  # fmt: skip
+
+
+def print_icrl_result(result: dict[str, Any], out: str | None) -> None:
+    print(f"{result['method']} on {result['env']}, {result['seeds']} seeds, on {result['device']['device_kind']}:")
+    for name, times in result["phases"].items():
+        print(f"  {name:<10} run {times['run_s']:8.3f} s   compile {times['compile_s']:6.1f} s")
+    print(
+        f"  {result['env_steps_per_s']:,.0f} env steps/s per iteration; {result['iterations']} iterations would "
+        f"take about {result['projected_run_s']:.0f} s (init + iterations x one iteration, compile apart)",
+        flush=True,
+    )
     emit_json(result, out)

@@ -1,4 +1,4 @@
-"""The `uaicrl` command line: `uaicrl train ...`, `uaicrl expert ...` and `uaicrl bench env|train ...`.
+"""The `uaicrl` command line: `uaicrl train ...`, `uaicrl expert ...` and `uaicrl bench env|train|icrl ...`.
 
 Gridworld runs go to the ICRL loop (`runner.train`); the continuous tasks (the five MuJoCo tasks
 and the toy `point-wall`) with methods ppo, ppo-lag, dlpo go to the forward runner (`runner.forward`).
@@ -15,7 +15,7 @@ from pathlib import Path
 import envs
 from uaicrl_jax import experts
 from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, method_config, override
-from uaicrl_jax.forward_config import FORWARD_METHODS, ForwardConfig, forward_config, icrl_assignments
+from uaicrl_jax.forward_config import FORWARD_METHODS, ForwardConfig, forward_config, icrl_preset_pairs
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
 
 CONTINUOUS_ENVS = (*envs.MUJOCO_TASKS, "point-wall")
@@ -105,12 +105,30 @@ def build_parser() -> argparse.ArgumentParser:
     bench_train.add_argument("--physics", choices=("faithful", "fast"), help="physics mode (default: the task's)")
     bench_train.add_argument("--compare-brax", action="store_true", help="also time Brax's PPO on the same env")
     bench_train.add_argument("--json", help="write the result here (default: print it)")
+    bench_icrl = bench.add_parser("icrl", help="time of each phase of an ICRL iteration on a continuous task")
+    bench_icrl.add_argument("--env", required=True, help="a continuous task, e.g. blocked-halfcheetah")
+    bench_icrl.add_argument("--method", default="uaicrl", help="an ICRL-family method (default: uaicrl)")
+    bench_icrl.add_argument("--expert", required=True, help="expert .npz from `uaicrl expert`")
+    bench_icrl.add_argument("--noise", type=float, default=0.1, help="transition noise sigma (default: 0.1)")
+    bench_icrl.add_argument("--seeds", type=int, default=4, help="seeds, vmapped (default: 4)")
+    bench_icrl.add_argument("--repeats", type=int, default=2, help="timed runs per phase; the best is reported (2)")
+    bench_icrl.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override")
+    bench_icrl.add_argument("--json", help="write the result here (default: print it)")
     return parser
 
 
 def run_bench(args: argparse.Namespace) -> None:
     from uaicrl_jax.runner import bench
 
+    if args.target == "icrl":
+        if args.env not in CONTINUOUS_ENVS or args.method not in METHODS:
+            raise ConfigError(
+                f"bench icrl times an ICRL-family method on a continuous task, not {args.method!r} on {args.env!r}"
+            )
+        pairs = icrl_preset_pairs(args.env, args.noise, "gaussian", ",".join(str(s) for s in range(args.seeds)))
+        config = method_config(args.method, [*pairs, f"expert.path={args.expert}", *args.set])
+        bench.print_icrl_result(bench.bench_icrl(config, args.repeats), args.json)
+        return
     if args.target == "train":
         result = bench.bench_train(
             args.env, args.method, args.num_envs, args.seeds, args.updates, args.repeats, args.noise,
@@ -186,8 +204,7 @@ def continuous_icrl_config(args: argparse.Namespace) -> TrainConfig:
     """An ICRL-family method on a continuous task: the task's preset (`icrl_assignments`), then the flags."""
     if args.method not in METHODS:
         raise ConfigError(f"method {args.method!r} is not one of {', '.join(sorted({*METHODS, *FORWARD_METHODS}))}")
-    pairs = [f"env.name={args.env}", f"env.noise_std={args.noise}", f"env.noise_mode={args.noise_mode}",
-             "env.observation=state", *icrl_assignments(args.env, args.noise), f"seeds={seed_list(args)}"]  # fmt: skip
+    pairs = icrl_preset_pairs(args.env, args.noise, args.noise_mode, seed_list(args))
     optional = {"env.physics": args.physics, "loop.iterations": args.iterations, "solver.risk_measure": args.risk,
                 "solver.risk_level": args.risk_level, "expert.path": args.expert, "out": args.out}  # fmt: skip
     pairs += [f"{key}={value}" for key, value in optional.items() if value is not None]
