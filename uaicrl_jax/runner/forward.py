@@ -156,7 +156,7 @@ def best_seed_index(run_dir: Path) -> int:
     return min(range(len(per_seed)), key=lambda i: (per_seed[i]["violation_rate"], -per_seed[i]["feasible_reward"]))
 
 
-FEASIBLE_OVERSAMPLE = 4  # --feasible-only rolls this many times the requested episodes to pick from
+FEASIBLE_OVERSAMPLE = 8  # --feasible-only rolls this many times the requested episodes to pick from
 
 
 def expert_from_run(run_dir: Path, episodes: int, seed: int, feasible_only: bool = False) -> tuple[dict, dict]:
