@@ -28,7 +28,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from uaicrl_jax import metrics, policy_iteration, rollout, tabular
-from uaicrl_jax.config import TrainConfig
+from uaicrl_jax.config import FTGConfig, TrainConfig
 from uaicrl_jax.constraints import ConstraintBatch, ICRLConstraint
 from uaicrl_jax.constraints.base import scale_learning_rate
 from uaicrl_jax.constraints.bc2l import BC2LConstraint
@@ -332,6 +332,11 @@ def constraint_model(config: TrainConfig, name: str, one_hot_inputs: bool = True
     return ICRLConstraint(**common)
 
 
+def flow_settings(f: FTGConfig) -> dict:
+    """The FTG section's settings that the discrete and the continuous flows share."""
+    return dict(hidden=tuple(f.hidden), learning_rate=f.learning_rate, eps=f.eps, reward_scale=f.reward_scale)
+
+
 def build(config: TrainConfig, env) -> AlgorithmOne:
     """The program of a run: tabular on the Gridworld, `icrl_continuous` on the continuous tasks."""
     s, f = config.solver, config.ftg
@@ -340,15 +345,7 @@ def build(config: TrainConfig, env) -> AlgorithmOne:
         return build_continuous(config, env, method)
     ftg = None
     if method.augment:
-        ftg = DiscreteFTG(
-            env,
-            hidden=tuple(f.hidden),
-            learning_rate=f.learning_rate,
-            eps=f.eps,
-            reward_scale=f.reward_scale,
-            expert_steps=f.expert_steps,
-            nominal_steps=f.nominal_steps,
-        )
+        ftg = DiscreteFTG(env, **flow_settings(f), expert_steps=f.expert_steps, nominal_steps=f.nominal_steps)
     return Program(
         env=env,
         method=method,
@@ -381,10 +378,7 @@ def build_continuous(config: TrainConfig, env, method: Method):
             obs_size=env.observation_size,
             action_low=tuple(float(v) for v in env.action_low),
             action_high=tuple(float(v) for v in env.action_high),
-            hidden=tuple(f.hidden),
-            learning_rate=f.learning_rate,
-            eps=f.eps,
-            reward_scale=f.reward_scale,
+            **flow_settings(f),
             sampled_actions=f.sampled_actions,
             candidates=f.candidates,
             batch_trajectories=f.batch_trajectories,

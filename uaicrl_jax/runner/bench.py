@@ -154,23 +154,29 @@ def replicate_for_pmap(tree, devices):
     return jax.tree.map(lambda leaf: jax.device_put(jnp.stack([jnp.asarray(leaf)] * len(devices))), tree)
 
 
+def timed(fn, args: tuple, repeats: int) -> tuple[Any, dict[str, float]]:
+    """fn(*args) jitted: its output, compile time and the best of `repeats` timed runs."""
+    start = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    compile_s = time.perf_counter() - start
+    out = jax.block_until_ready(compiled(*args))  # first run: allocation and transfers
+    run_times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        run_times.append(time.perf_counter() - start)
+    return out, {"compile_s": compile_s, "run_s": min(run_times)}
+
+
 def time_forward_training(config, updates: int, repeats: int) -> dict[str, float]:
     """Compile time and the best of `repeats` timed chunks of `updates` PPO updates of every seed."""
     from uaicrl_jax.runner.forward import chunk_of, init_states, make_env
 
     env = make_env(config)
     update, states = init_states(env, config)
-    start = time.perf_counter()
-    compiled = jax.jit(chunk_of(update)(updates)).lower(states).compile()
-    compile_s = time.perf_counter() - start
-    states, _ = jax.block_until_ready(compiled(states))  # first run: allocation and transfers
-    run_times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        states, _ = jax.block_until_ready(compiled(states))
-        run_times.append(time.perf_counter() - start)
+    _, times = timed(chunk_of(update)(updates), (states,), repeats)
     steps = len(config.seeds) * updates * config.ppo.num_envs * config.ppo.rollout_steps
-    return {"compile_s": compile_s, "run_s": min(run_times), "env_steps_per_s": steps / min(run_times)}
+    return times | {"env_steps_per_s": steps / times["run_s"]}
 
 
 def time_brax_ppo(env, ppo, updates: int) -> dict[str, float]:
@@ -249,20 +255,6 @@ def print_train_result(result: dict[str, Any], out: str | None) -> None:
     emit_json(result, out)
 
 
-def timed(fn, args: tuple, repeats: int) -> tuple[Any, dict[str, float]]:
-    """fn(*args) jitted: its output, compile time and the best of `repeats` timed runs."""
-    start = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    compile_s = time.perf_counter() - start
-    out = jax.block_until_ready(compiled(*args))  # first run: allocation and transfers
-    run_times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        run_times.append(time.perf_counter() - start)
-    return out, {"compile_s": compile_s, "run_s": min(run_times)}
-
-
 def bench_icrl(config, repeats: int) -> dict[str, Any]:
     """Per-phase times of one ICRL iteration of `config` (a TrainConfig on a continuous task)."""
     from uaicrl_jax import experts, icrl
@@ -281,14 +273,13 @@ def bench_icrl(config, repeats: int) -> dict[str, Any]:
     forward = jax.vmap(program.forward, in_axes=(0, 0, None))
     (solver, _, _), phases["forward"] = timed(forward, (states.solver, states.constraint_params, params), repeats)
     traj, phases["sample"] = timed(jax.vmap(program.sample), (solver, keys), repeats)
-    expert_sets = jax.tree.map(lambda x: jnp.broadcast_to(x, (len(config.seeds), *x.shape)), expert)
     nominal_sets = jax.vmap(program.to_batch)(traj)
     if program.ftg is not None:
         augment = jax.vmap(program.augment, in_axes=(0, 0, None, 0))
         _, phases["augment"] = timed(augment, (states.flows, traj, expert, keys), repeats)
-    fit = jax.vmap(program.constraint.fit)
+    fit = jax.vmap(program.constraint.fit, in_axes=(0, 0, None, 0, 0))  # the expert set is every seed's
     _, phases["backward"] = timed(
-        fit, (states.constraint_params, states.constraint_opt_state, expert_sets, nominal_sets, keys), repeats
+        fit, (states.constraint_params, states.constraint_opt_state, expert, nominal_sets, keys), repeats
     )
     _, phases["iteration"] = timed(program.chunk(1), (states, params, expert), repeats)
     seeds, ppo, loop = len(config.seeds), config.ppo, config.loop
