@@ -20,6 +20,7 @@ timed apart, seeds vmapped, with the preset of `icrl_assignments`.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from typing import Any
 
@@ -269,19 +270,24 @@ def bench_icrl(config, repeats: int) -> dict[str, Any]:
     params = icrl.dynamic_params(config)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(config.seeds))
     phases = {}
-    states, phases["init"] = timed(jax.vmap(program.init, in_axes=(0, None)), (keys, expert), 1)
+
+    def phase(name: str, fn, args: tuple, times: int = repeats):
+        """Time `fn(*args)` as phase `name`, print it (a run of phases takes minutes), return its output."""
+        output, phases[name] = timed(fn, args, times)
+        print(f"  {name:<10} run {phases[name]['run_s']:8.3f} s   compile {phases[name]['compile_s']:6.1f} s",
+              file=sys.stderr, flush=True)  # fmt: skip
+        return output
+
+    states = phase("init", jax.vmap(program.init, in_axes=(0, None)), (keys, expert), 1)
     forward = jax.vmap(program.forward, in_axes=(0, 0, None))
-    (solver, _, _), phases["forward"] = timed(forward, (states.solver, states.constraint_params, params), repeats)
-    traj, phases["sample"] = timed(jax.vmap(program.sample), (solver, keys), repeats)
+    solver, _, _ = phase("forward", forward, (states.solver, states.constraint_params, params))
+    traj = phase("sample", jax.vmap(program.sample), (solver, keys))
     nominal_sets = jax.vmap(program.to_batch)(traj)
     if program.ftg is not None:
-        augment = jax.vmap(program.augment, in_axes=(0, 0, None, 0))
-        _, phases["augment"] = timed(augment, (states.flows, traj, expert, keys), repeats)
+        phase("augment", jax.vmap(program.augment, in_axes=(0, 0, None, 0)), (states.flows, traj, expert, keys))
     fit = jax.vmap(program.constraint.fit, in_axes=(0, 0, None, 0, 0))  # the expert set is every seed's
-    _, phases["backward"] = timed(
-        fit, (states.constraint_params, states.constraint_opt_state, expert, nominal_sets, keys), repeats
-    )
-    _, phases["iteration"] = timed(program.chunk(1), (states, params, expert), repeats)
+    phase("backward", fit, (states.constraint_params, states.constraint_opt_state, expert, nominal_sets, keys))
+    phase("iteration", program.chunk(1), (states, params, expert))
     seeds, ppo, loop = len(config.seeds), config.ppo, config.loop
     env_steps = seeds * (loop.forward_updates * ppo.num_envs * ppo.rollout_steps + loop.nominal_episodes * env.horizon)
     iteration_s = phases["iteration"]["run_s"]
