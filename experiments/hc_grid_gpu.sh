@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# Blocked HalfCheetah, sigma 0.1, the seven ICRL methods, 4 seeds, the full preset budget, one method
+# after the other, on one GPU machine across several device commands: `start` picks XLA's flags (the
+# default, or while loops as CUDA graphs where they step a small batch faster and the run still goes),
+# launches the grid in its own process session (it outlives the command while the machine stays
+# warm) and waits; `wait` waits again. Both return before SECONDS and leave the small outputs
+# (results, metrics, timing, logs; no checkpoints) in OUT_DIR/grid.tar.gz.
+# usage: experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
+set -u
+mode=${1:?usage: experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]}
+out=${2:?OUT_DIR}
+deadline=$(( $(date +%s) + ${3:?SECONDS} ))
+shift 3
+methods=${*:-uaicrl icrl vicrl gacl bc2l uaicrl-nrs uaicrl-nda}
+work=/tmp/hc_grid  # on the GPU machine; lives as long as the machine stays warm
+graphs="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
+mkdir -p "$out" "$work"
+
+step_ms() {  # ms per env step of 40 HalfCheetah envs (a sampling chain's batch) under XLA_FLAGS=$1
+  XLA_FLAGS=$1 timeout 90 uaicrl bench env --env blocked-halfcheetah --num-envs 40 --seeds 1 --steps 200 \
+    --repeats 2 --json "$work/env.json" > "$work/env.log" 2>&1 &&
+    python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); print(round(1e3*r["run_s"]/r["steps"], 3))' "$work/env.json"
+}
+
+if [ "$mode" = start ]; then
+  nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$work/gpu.txt"
+  python3 -c 'import jax, mujoco, brax, flax, optax; print("jax", jax.__version__, "mujoco", mujoco.__version__,
+"brax", brax.__version__, "flax", flax.__version__, "optax", optax.__version__)' | tee -a "$work/gpu.txt"
+  default_ms=$(step_ms "") graphs_ms=$(step_ms "$graphs")
+  echo "40 envs, ms per step: default ${default_ms:-failed}, graphs ${graphs_ms:-failed}" | tee -a "$work/gpu.txt"
+  flags=""
+  if [ -n "$graphs_ms" ] && python3 -c "import sys; sys.exit(not $graphs_ms < 0.9 * ${default_ms:-1e9})"; then
+    flags=$graphs
+  fi
+  echo "XLA_FLAGS=$flags" | tee -a "$work/gpu.txt"
+  cat > "$work/grid.sh" <<INNER
+cd $PWD
+for method in $methods; do
+  start=\$(date +%s)
+  XLA_FLAGS="$flags" python3 -m experiments.mujoco_grid run --experts experts --out $work/grid \
+    --tasks blocked-halfcheetah --noises 0.1 --methods \$method > $work/\$method.log 2>&1 ||
+    XLA_FLAGS= python3 -m experiments.mujoco_grid run --experts experts --out $work/grid \
+      --tasks blocked-halfcheetah --noises 0.1 --methods \$method >> $work/\$method.log 2>&1
+  echo "\$method: \$(( \$(date +%s) - start )) s wall (process start to end, compiles included)" >> $work/walls.txt
+done
+echo done >> $work/walls.txt
+INNER
+  setsid nohup bash "$work/grid.sh" > "$work/grid.out" 2>&1 < /dev/null &
+fi
+
+while [ $(( deadline - $(date +%s) )) -gt 25 ] && ! grep -q '^done' "$work/walls.txt" 2>/dev/null; do sleep 10; done
+cat "$work/walls.txt" 2>/dev/null
+for log in "$work"/*.log; do echo "== $log"; tail -n 4 "$log"; done
+(cd "$work" && tar czf "$out/grid.tar.gz" --exclude=checkpoints gpu.txt walls.txt ./*.log grid 2>/dev/null)
+true
