@@ -15,6 +15,7 @@ methods=${*:-uaicrl icrl vicrl gacl bc2l uaicrl-nrs uaicrl-nda}
 work=/tmp/hc_grid  # on the GPU machine; lives as long as the machine stays warm
 graphs="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
 mkdir -p "$out" "$work"
+export JAX_COMPILATION_CACHE_DIR=$work/jax_cache  # a resumed or retried cell compiles nothing again
 
 step_ms() {  # ms per env step of 40 HalfCheetah envs (a sampling chain's batch) under XLA_FLAGS=$1
   XLA_FLAGS=$1 timeout 90 uaicrl bench env --env blocked-halfcheetah --num-envs 40 --seeds 1 --steps 200 \
