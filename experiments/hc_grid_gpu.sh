@@ -5,7 +5,10 @@
 # launches the grid in its own process session (it outlives the command while the machine stays
 # warm) and waits; `wait` waits again. Both return before SECONDS and leave the small outputs
 # (results, metrics, timing, logs; no checkpoints) in OUT_DIR/grid.tar.gz.
-# usage: experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
+# With REMAKE_EXPERT=1, `start` first remakes the HalfCheetah expert file with make_experts.sh
+# (PPO-Lag preset, 4 seeds, best seed, feasible episodes only) and the grid learns from that one;
+# otherwise from experts/blocked-halfcheetah-0.1.npz.
+# usage: [REMAKE_EXPERT=1] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
 set -u
 mode=${1:?usage: experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]}
 out=${2:?OUT_DIR}
@@ -34,13 +37,21 @@ if [ "$mode" = start ]; then
     flags=$graphs
   fi
   echo "XLA_FLAGS=$flags" | tee -a "$work/gpu.txt"
+  expert=experts/blocked-halfcheetah-0.1.npz
   cat > "$work/grid.sh" <<INNER
 cd $PWD
+mkdir -p $work/experts
+if [ "${REMAKE_EXPERT:-0}" = 1 ]; then
+  start=\$(date +%s)
+  experiments/make_experts.sh $work/experts 0.1 blocked-halfcheetah > $work/expert.log 2>&1
+  echo "expert: \$(( \$(date +%s) - start )) s wall" >> $work/walls.txt
+fi
+[ -f $work/experts/blocked-halfcheetah-0.1.npz ] || cp $expert $work/experts/
 for method in $methods; do
   start=\$(date +%s)
-  XLA_FLAGS="$flags" python3 -m experiments.mujoco_grid run --experts experts --out $work/grid \
+  XLA_FLAGS="$flags" python3 -m experiments.mujoco_grid run --experts $work/experts --out $work/grid \
     --tasks blocked-halfcheetah --noises 0.1 --methods \$method > $work/\$method.log 2>&1 ||
-    XLA_FLAGS= python3 -m experiments.mujoco_grid run --experts experts --out $work/grid \
+    XLA_FLAGS= python3 -m experiments.mujoco_grid run --experts $work/experts --out $work/grid \
       --tasks blocked-halfcheetah --noises 0.1 --methods \$method >> $work/\$method.log 2>&1
   echo "\$method: \$(( \$(date +%s) - start )) s wall (process start to end, compiles included)" >> $work/walls.txt
 done
@@ -52,5 +63,5 @@ fi
 while [ $(( deadline - $(date +%s) )) -gt 25 ] && ! grep -q '^done' "$work/walls.txt" 2>/dev/null; do sleep 10; done
 cat "$work/walls.txt" 2>/dev/null
 for log in "$work"/*.log; do echo "== $log"; tail -n 4 "$log"; done
-(cd "$work" && tar czf "$out/grid.tar.gz" --exclude=checkpoints gpu.txt walls.txt ./*.log grid 2>/dev/null)
+(cd "$work" && tar czf "$out/grid.tar.gz" --exclude=checkpoints gpu.txt walls.txt ./*.log grid experts 2>/dev/null)
 true
