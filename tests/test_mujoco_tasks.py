@@ -17,6 +17,7 @@ import pytest
 import envs
 from envs.physics_check import REFERENCE_FILES, states_at
 from envs.transition_noise import add_noise
+from uaicrl_jax.runner.checkpoint import Checkpoints, compact
 
 REFERENCE_DIR = Path(__file__).parent / "data" / "reference_experts"
 OBSERVATION_SIZES = {
@@ -155,6 +156,24 @@ def test_a_diverged_simulation_is_reset_at_rest_and_its_episode_cut_short(compil
     assert np.all(np.isfinite(stepped.obs))
     rest = np.concatenate([task.env.mjx_model.qpos0, np.zeros(2)])
     np.testing.assert_array_equal(stepped.obs[1::2], np.broadcast_to(rest, stepped.obs[1::2].shape))  # sigma 0
+
+
+def test_a_checkpoint_keeps_only_the_simulation_state_and_resumes_the_same_steps(compiled, tmp_path):
+    task = compiled("blocked-halfcheetah")
+    states, actions = task.replay_states(), task.actions()  # a running cheetah: contacts come and go
+    like = jax.tree.map(lambda x: jnp.roll(x, 1, axis=0), states)  # same shapes, every derived field differs
+    for _ in range(3):
+        states = task.batch_step(states, actions, 0.1)
+    checkpoints = Checkpoints(tmp_path)
+    checkpoints.save(3, states)
+    restored = checkpoints.restore(3, like)
+    full, kept = (sum(leaf.nbytes for leaf in jax.tree.leaves(tree)) for tree in (states, compact(states)))
+    assert kept < 0.05 * full, (kept, full)
+    for _ in range(3):  # the noise comes from the restored keys; every output must match bit for bit
+        states, restored = task.batch_step(states, actions, 0.1), task.batch_step(restored, actions, 0.1)
+        np.testing.assert_array_equal(restored.obs, states.obs)
+        np.testing.assert_array_equal(restored.reward, states.reward)
+    np.testing.assert_array_equal(restored.pipeline_state["data"].qacc, states.pipeline_state["data"].qacc)
 
 
 def test_reference_noise_mode_follows_the_authors_laws():
