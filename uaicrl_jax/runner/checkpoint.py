@@ -4,11 +4,11 @@ Orbax refuses zero-size arrays (mjx.Data has several, e.g. `act` of a model with
 state), so a state is stored as its non-empty leaves by position and restored into the structure
 of a `like` state, whose empty leaves are taken as they are.
 
-Of each simulator state (`mjx.Data`, 12 KB per HalfCheetah env) only the fields that the next
-`mjx.step` reads are stored (`SIMULATION_STATE`: MuJoCo's integration state, under 200 bytes); the
-rest (positions of bodies, contacts, constraint rows, ...) is recomputed by that step, so a resumed
-run continues exactly (tested bit for bit), and the state of a 4-seed UAICRL HalfCheetah run
-shrinks from 45 to 21 MB (the rest is network parameters and their Adam moments).
+Of each simulator state (`mjx.Data`, 84 arrays) only the fields that the next `mjx.step` reads are
+stored (`SIMULATION_STATE`: MuJoCo's integration state, a few dozen numbers per env); the rest
+(positions of bodies, contacts, constraint rows, ...) is recomputed by that step, so a resumed run
+continues exactly (tested bit for bit) and a MuJoCo run's checkpoint no longer grows with its
+number of envs beyond that state.
 """
 
 from __future__ import annotations
