@@ -14,7 +14,7 @@ mode=${1:?usage: experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD .
 out=${2:?OUT_DIR}
 deadline=$(( $(date +%s) + ${3:?SECONDS} ))
 shift 3
-methods=${*:-uaicrl icrl vicrl gacl bc2l uaicrl-nrs uaicrl-nda}
+methods=${*:-uaicrl uaicrl-nda icrl vicrl gacl bc2l uaicrl-nrs}  # NDA second: FTG generates near-random episodes
 work=/tmp/hc_grid  # on the GPU machine; lives as long as the machine stays warm
 graphs="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
 mkdir -p "$out" "$work"
