@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# Where UAICRL's HalfCheetah iteration spends its time on a GPU, with XLA's default flags and with
-# while loops and conditionals captured into CUDA graphs (XLA command buffers), which removes the
-# host round trip per loop iteration that a chain of 1000 small MJX steps otherwise pays.
-# usage: experiments/icrl_gpu_profile.sh OUT_DIR [SECONDS_IN_ALL]   (phases print as they finish)
+# Where UAICRL's HalfCheetah iteration spends its time on a GPU: one env step of 40 and 2048 envs
+# with XLA's default flags and with while loops captured as CUDA graphs (XLA command buffers; on an
+# H100 they made the 40-env step slower, 5.76 against 5.11 ms: docs/benchmarks.md), then `uaicrl
+# bench icrl` with the default flags, its phases printed as they finish.
+# usage: experiments/icrl_gpu_profile.sh OUT_DIR [SECONDS_IN_ALL]
 set -u
 out=${1:?usage: experiments/icrl_gpu_profile.sh OUT_DIR [SECONDS_IN_ALL]}
 deadline=$(( $(date +%s) + ${2:-570} ))
-left() { echo $(( deadline - $(date +%s) )); }
 mkdir -p "$out"
 graphs="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
@@ -22,11 +22,6 @@ print(round(r["env_steps_per_s"]), "env steps/s,", round(1e3*r["run_s"]/r["steps
       "$out/env_${variant}_$envs.json" 2>&1 | tail -1)"
   done
 done
-for variant in default graphs; do
-  flags=""; [ "$variant" = graphs ] && flags=$graphs
-  budget=$(left); [ "$variant" = default ] && budget=$(( budget * 11 / 20 ))
-  XLA_FLAGS=$flags timeout "$budget" uaicrl bench icrl --env blocked-halfcheetah \
-    --expert experts/blocked-halfcheetah-0.1.npz --seeds 4 --repeats 1 --json "$out/icrl_$variant.json" \
-    > "$out/icrl_$variant.log" 2>&1
-  echo "icrl $variant (rc $?, ${budget} s allowed):"; tail -n 14 "$out/icrl_$variant.log"
-done
+timeout $(( deadline - $(date +%s) )) uaicrl bench icrl --env blocked-halfcheetah \
+  --expert experts/blocked-halfcheetah-0.1.npz --seeds 4 --repeats 1 --json "$out/icrl.json" > "$out/icrl.log" 2>&1
+echo "bench icrl (rc $?):"; tail -n 14 "$out/icrl.log"
