@@ -15,21 +15,27 @@ import jax.numpy as jnp
 
 import envs
 from experiments.random_policy import random_policy_metrics
-from uaicrl_jax.ftg.continuous import ContinuousFTG, from_transitions
+from uaicrl_jax.ftg.continuous import ContinuousFTG, Trajectories, from_transitions
 from uaicrl_jax.rollout import rollout_episodes
 
 ENV = envs.make("point-wall", horizon=20)
+# A small flow for `point-wall`, fitted on Alg. 3's minibatches of 4 trajectories (also the tests' flow).
+TOY_FTG = ContinuousFTG(
+    obs_size=2, action_low=(-1.0,), action_high=(1.0,), hidden=(32, 32), retrieval_hidden=(32, 32),
+    learning_rate=3e-3, retrieval_learning_rate=3e-3, sampled_actions=16, candidates=64, reward_scale=17.0,
+    batch_trajectories=4,
+)  # fmt: skip
+
+
+def push_right_data(count: int = 16) -> Trajectories:
+    """`count` point-wall trajectories of the policy that always pushes right at full force."""
+    push_right = lambda key, state: jnp.ones(1)  # noqa: E731
+    return from_transitions(rollout_episodes(ENV, push_right, jax.random.PRNGKey(0), count, ENV.horizon))
 
 
 def flow_preference(steps: int, episodes: int = 64) -> dict[str, float]:
     """Fit the flow `steps` Adam steps to 16 push-right trajectories; what it prefers and generates."""
-    push_right = lambda key, state: jnp.ones(1)  # noqa: E731
-    data = from_transitions(rollout_episodes(ENV, push_right, jax.random.PRNGKey(0), 16, ENV.horizon))
-    ftg = ContinuousFTG(
-        obs_size=2, action_low=(-1.0,), action_high=(1.0,), hidden=(32, 32), retrieval_hidden=(32, 32),
-        learning_rate=3e-3, retrieval_learning_rate=3e-3, sampled_actions=16, candidates=64, reward_scale=17.0,
-        batch_trajectories=4,
-    )  # fmt: skip
+    ftg, data = TOY_FTG, push_right_data()
     params, opt = ftg.init(jax.random.PRNGKey(1))
     params, _, _ = jax.jit(lambda p, o, k: ftg.fit(p, o, data, steps, k))(params, opt, jax.random.PRNGKey(3))
     actions = jnp.linspace(-1.0, 1.0, 21)[:, None]

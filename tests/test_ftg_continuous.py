@@ -10,26 +10,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
+from experiments.flow_preference import ENV, TOY_FTG, push_right_data
 from uaicrl_jax.constraints import ConstraintBatch
 from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint
-from uaicrl_jax.ftg.continuous import ContinuousFTG, from_transitions
-from uaicrl_jax.rollout import rollout_episodes
-
-ENV = envs.make("point-wall", horizon=20)
 
 
 @pytest.fixture(scope="module")
 def fitted():
     """A flow fitted to 16 trajectories that run right at full speed, on minibatches of 4 (Alg. 3)."""
-    data = from_transitions(
-        rollout_episodes(ENV, lambda key, state: jnp.ones(1), jax.random.PRNGKey(0), 16, ENV.horizon)
-    )
-    ftg = ContinuousFTG(
-        obs_size=2, action_low=(-1.0,), action_high=(1.0,), hidden=(32, 32), retrieval_hidden=(32, 32),
-        learning_rate=3e-3, retrieval_learning_rate=3e-3, sampled_actions=16, candidates=64, reward_scale=17.0,
-        batch_trajectories=4,
-    )  # fmt: skip
+    ftg, data = TOY_FTG, push_right_data()
     params, opt = ftg.init(jax.random.PRNGKey(1))
     fit = jax.jit(lambda p, o, k: ftg.fit(p, o, data, 400, k))
     before, _ = ftg.residuals(params, data, jax.random.PRNGKey(2))
