@@ -8,7 +8,10 @@
 # With REMAKE_EXPERT=1, `start` first remakes the HalfCheetah expert file with make_experts.sh
 # (PPO-Lag preset, 4 seeds, best seed, feasible episodes only) and the grid learns from that one;
 # otherwise from experts/blocked-halfcheetah-0.1.npz.
-# usage: [REMAKE_EXPERT=1] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
+# With MAX_SECONDS=S, each method stops cleanly after the first chunk that ends past S seconds and is
+# evaluated there (results.json says `stopped_early` and how many iterations ran): set it to what
+# is left of a session's device time, so that a run cut by the lease still has its evaluation.
+# usage: [REMAKE_EXPERT=1] [MAX_SECONDS=S] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
 set -u
 mode=${1:?usage: experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]}
 out=${2:?OUT_DIR}
@@ -50,9 +53,11 @@ fi
 for method in $methods; do
   start=\$(date +%s)
   XLA_FLAGS="$flags" python3 -m experiments.mujoco_grid run --experts $work/experts --out $work/grid \
-    --tasks blocked-halfcheetah --noises 0.1 --methods \$method > $work/\$method.log 2>&1 ||
+    --tasks blocked-halfcheetah --noises 0.1 --methods \$method --set loop.max_seconds=${MAX_SECONDS:-0} \
+    > $work/\$method.log 2>&1 ||
     XLA_FLAGS= python3 -m experiments.mujoco_grid run --experts $work/experts --out $work/grid \
-      --tasks blocked-halfcheetah --noises 0.1 --methods \$method >> $work/\$method.log 2>&1
+      --tasks blocked-halfcheetah --noises 0.1 --methods \$method --set loop.max_seconds=${MAX_SECONDS:-0} \
+      >> $work/\$method.log 2>&1
   echo "\$method: \$(( \$(date +%s) - start )) s wall (process start to end, compiles included)" >> $work/walls.txt
 done
 echo done >> $work/walls.txt
