@@ -22,6 +22,7 @@ print(round(r["env_steps_per_s"]), "env steps/s,", round(1e3*r["run_s"]/r["steps
       "$out/env_${variant}_$envs.json" 2>&1 | tail -1)"
   done
 done
-timeout $(( deadline - $(date +%s) )) uaicrl bench icrl --env blocked-halfcheetah \
+left=$(( deadline - $(date +%s) )); [ "$left" -gt 30 ] || left=30
+timeout "$left" uaicrl bench icrl --env blocked-halfcheetah \
   --expert experts/blocked-halfcheetah-0.1.npz --seeds 4 --repeats 1 --json "$out/icrl.json" > "$out/icrl.log" 2>&1
 echo "bench icrl (rc $?):"; tail -n 14 "$out/icrl.log"
