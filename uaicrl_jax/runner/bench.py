@@ -274,8 +274,7 @@ def bench_icrl(config, repeats: int) -> dict[str, Any]:
     def phase(name: str, fn, args: tuple, times: int = repeats):
         """Time `fn(*args)` as phase `name`, print it (a run of phases takes minutes), return its output."""
         output, phases[name] = timed(fn, args, times)
-        print(f"  {name:<10} run {phases[name]['run_s']:8.3f} s   compile {phases[name]['compile_s']:6.1f} s",
-              file=sys.stderr, flush=True)  # fmt: skip
+        print(phase_line(name, phases[name]), file=sys.stderr, flush=True)
         return output
 
     states = phase("init", jax.vmap(program.init, in_axes=(0, None)), (keys, expert), 1)
@@ -300,10 +299,14 @@ def bench_icrl(config, repeats: int) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def phase_line(name: str, times: dict[str, float]) -> str:
+    return f"  {name:<10} run {times['run_s']:8.3f} s   compile {times['compile_s']:6.1f} s"
+
+
 def print_icrl_result(result: dict[str, Any], out: str | None) -> None:
     print(f"{result['method']} on {result['env']}, {result['seeds']} seeds, on {result['device']['device_kind']}:")
     for name, times in result["phases"].items():
-        print(f"  {name:<10} run {times['run_s']:8.3f} s   compile {times['compile_s']:6.1f} s")
+        print(phase_line(name, times))
     print(
         f"  {result['env_steps_per_s']:,.0f} env steps/s per iteration; {result['iterations']} iterations would "
         f"take about {result['projected_run_s']:.0f} s (init + iterations x one iteration, compile apart)",
