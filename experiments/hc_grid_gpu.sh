@@ -19,30 +19,30 @@ deadline=$(( $(date +%s) + ${3:?SECONDS} ))
 shift 3
 methods=${*:-uaicrl uaicrl-nda icrl vicrl gacl bc2l uaicrl-nrs}  # NDA second: FTG generates near-random episodes
 work=/tmp/hc_grid  # on the GPU machine; lives as long as the machine stays warm
-graphs="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
+source "$(dirname "$0")/gpu_common.sh"
 mkdir -p "$out" "$work"
 export JAX_COMPILATION_CACHE_DIR=$work/jax_cache  # a resumed or retried cell compiles nothing again
 
 step_ms() {  # ms per env step of 40 HalfCheetah envs (a sampling chain's batch) under XLA_FLAGS=$1
-  XLA_FLAGS=$1 timeout 90 uaicrl bench env --env blocked-halfcheetah --num-envs 40 --seeds 1 --steps 200 \
-    --repeats 2 --json "$work/env.json" > "$work/env.log" 2>&1 &&
-    python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); print(round(1e3*r["run_s"]/r["steps"], 3))' "$work/env.json"
+  step_probe 40 "$1" "$work/env.json" | cut -d' ' -f2
 }
 
 if [ "$mode" = start ]; then
-  nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$work/gpu.txt"
-  python3 -c 'import jax, mujoco, brax, flax, optax; print("jax", jax.__version__, "mujoco", mujoco.__version__,
-"brax", brax.__version__, "flax", flax.__version__, "optax", optax.__version__)' | tee -a "$work/gpu.txt"
-  default_ms=$(step_ms "") graphs_ms=$(step_ms "$graphs")
+  print_versions | tee "$work/gpu.txt"
+  default_ms=$(step_ms "") graphs_ms=$(step_ms "$GRAPHS_FLAGS")
   echo "40 envs, ms per step: default ${default_ms:-failed}, graphs ${graphs_ms:-failed}" | tee -a "$work/gpu.txt"
   flags=""
   if [ -n "$graphs_ms" ] && python3 -c "import sys; sys.exit(not $graphs_ms < 0.9 * ${default_ms:-1e9})"; then
-    flags=$graphs
+    flags=$GRAPHS_FLAGS
   fi
   echo "XLA_FLAGS=$flags" | tee -a "$work/gpu.txt"
   expert=experts/blocked-halfcheetah-0.1.npz
   cat > "$work/grid.sh" <<INNER
 cd $PWD
+grid() {  # XLA_FLAGS METHOD: the HalfCheetah cell of METHOD (resumed if it has a checkpoint)
+  XLA_FLAGS="\$1" python3 -m experiments.mujoco_grid run --experts $work/experts --out $work/grid \
+    --tasks blocked-halfcheetah --noises 0.1 --methods \$2 --set loop.max_seconds=${MAX_SECONDS:-0}
+}
 mkdir -p $work/experts
 if [ "${REMAKE_EXPERT:-0}" = 1 ]; then
   start=\$(date +%s)
@@ -52,12 +52,7 @@ fi
 [ -f $work/experts/blocked-halfcheetah-0.1.npz ] || cp $expert $work/experts/
 for method in $methods; do
   start=\$(date +%s)
-  XLA_FLAGS="$flags" python3 -m experiments.mujoco_grid run --experts $work/experts --out $work/grid \
-    --tasks blocked-halfcheetah --noises 0.1 --methods \$method --set loop.max_seconds=${MAX_SECONDS:-0} \
-    > $work/\$method.log 2>&1 ||
-    XLA_FLAGS= python3 -m experiments.mujoco_grid run --experts $work/experts --out $work/grid \
-      --tasks blocked-halfcheetah --noises 0.1 --methods \$method --set loop.max_seconds=${MAX_SECONDS:-0} \
-      >> $work/\$method.log 2>&1
+  grid "$flags" \$method > $work/\$method.log 2>&1 || grid "" \$method >> $work/\$method.log 2>&1
   echo "\$method: \$(( \$(date +%s) - start )) s wall (process start to end, compiles included)" >> $work/walls.txt
 done
 echo done >> $work/walls.txt

@@ -8,18 +8,12 @@ set -u
 out=${1:?usage: experiments/icrl_gpu_profile.sh OUT_DIR [SECONDS_IN_ALL]}
 deadline=$(( $(date +%s) + ${2:-570} ))
 mkdir -p "$out"
-graphs="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
-nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
-python3 -c 'import jax, mujoco, brax, flax, optax; print("jax", jax.__version__, "mujoco", mujoco.__version__,
-"brax", brax.__version__, "flax", flax.__version__, "optax", optax.__version__)'
+source "$(dirname "$0")/gpu_common.sh"
+print_versions
 for variant in default graphs; do
-  flags=""; [ "$variant" = graphs ] && flags=$graphs
+  flags=""; [ "$variant" = graphs ] && flags=$GRAPHS_FLAGS
   for envs in 40 2048; do
-    XLA_FLAGS=$flags timeout 90 uaicrl bench env --env blocked-halfcheetah --num-envs $envs --seeds 1 --steps 200 \
-      --repeats 2 --json "$out/env_${variant}_$envs.json" > "$out/env_${variant}_$envs.log" 2>&1
-    echo "$variant $envs envs: $(python3 -c 'import json,sys; r=json.load(open(sys.argv[1]))
-print(round(r["env_steps_per_s"]), "env steps/s,", round(1e3*r["run_s"]/r["steps"], 2), "ms/step")' \
-      "$out/env_${variant}_$envs.json" 2>&1 | tail -1)"
+    echo "$variant $envs envs (env steps/s, ms/step): $(step_probe $envs "$flags" "$out/env_${variant}_$envs.json")"
   done
 done
 left=$(( deadline - $(date +%s) )); [ "$left" -gt 30 ] || left=30

@@ -1,0 +1,15 @@
+# Sourced by the GPU scripts: the card and versions line, XLA's CUDA-graph flags, one env-step probe.
+GRAPHS_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
+
+print_versions() {  # the card, its driver and the package versions, one line each
+  nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
+  python3 -c 'import jax, mujoco, brax, flax, optax; print("jax", jax.__version__, "mujoco", mujoco.__version__,
+"brax", brax.__version__, "flax", flax.__version__, "optax", optax.__version__)'
+}
+
+step_probe() {  # ENVS FLAGS JSON: time 200 HalfCheetah steps of ENVS envs under XLA_FLAGS=FLAGS; print "<sps> <ms/step>"
+  XLA_FLAGS=$2 timeout 90 uaicrl bench env --env blocked-halfcheetah --num-envs "$1" --seeds 1 --steps 200 \
+    --repeats 2 --json "$3" > "${3%.json}.log" 2>&1 &&
+    python3 -c 'import json,sys; r=json.load(open(sys.argv[1]))
+print(round(r["env_steps_per_s"]), round(1e3*r["run_s"]/r["steps"], 3))' "$3"
+}
