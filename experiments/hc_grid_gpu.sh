@@ -11,7 +11,9 @@
 # With MAX_SECONDS=S, each method stops cleanly after the first chunk that ends past S seconds and is
 # evaluated there (results.json says `stopped_early` and how many iterations ran): set it to what
 # is left of a session's device time, so that a run cut by the lease still has its evaluation.
-# usage: [REMAKE_EXPERT=1] [MAX_SECONDS=S] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
+# With PROBE=0, `start` skips the step probes (about a minute) and keeps XLA's default flags.
+# SIGTERM to a method's process (`pkill -TERM -f "experiments[.]mujoco_grid run"`) stops it after its chunk in flight, evaluated.
+# usage: [REMAKE_EXPERT=1] [MAX_SECONDS=S] [PROBE=0] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
 set -u
 mode=${1:?usage: experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]}
 out=${2:?OUT_DIR}
@@ -29,10 +31,14 @@ step_ms() {  # ms per env step of 40 HalfCheetah envs (a sampling chain's batch)
 
 if [ "$mode" = start ]; then
   print_versions | tee "$work/gpu.txt"
-  default_ms=$(step_ms "") graphs_ms=$(step_ms "$GRAPHS_FLAGS")
-  echo "40 envs, ms per step: default ${default_ms:-failed}, graphs ${graphs_ms:-failed}" | tee -a "$work/gpu.txt"
   flags=""
-  if [ -n "$graphs_ms" ] && python3 -c "import sys; sys.exit(not $graphs_ms < 0.9 * ${default_ms:-1e9})"; then
+  if [ "${PROBE:-1}" = 0 ]; then
+    echo "step probes skipped (PROBE=0)" | tee -a "$work/gpu.txt"
+  else
+    default_ms=$(step_ms "") graphs_ms=$(step_ms "$GRAPHS_FLAGS")
+    echo "40 envs, ms per step: default ${default_ms:-failed}, graphs ${graphs_ms:-failed}" | tee -a "$work/gpu.txt"
+  fi
+  if [ -n "${graphs_ms:-}" ] && python3 -c "import sys; sys.exit(not $graphs_ms < 0.9 * ${default_ms:-1e9})"; then
     flags=$GRAPHS_FLAGS
   fi
   echo "XLA_FLAGS=$flags" | tee -a "$work/gpu.txt"

@@ -128,3 +128,25 @@ def test_nan_stops_the_run_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
     assert sorted(p.name for p in (tmp_path / "nan" / "checkpoints").iterdir()) == ["2"]
     assert not (tmp_path / "nan" / "results.json").exists()
     assert (tmp_path / "nan" / "nonfinite_chunk.csv").is_file()  # the failed chunk's metrics, to diagnose
+
+
+def test_sigterm_stops_after_the_chunk_in_flight_and_evaluates(tmp_path):
+    received = []
+
+    def record(signum, frame):  # stands in for the default handler, so that a broken stop fails rather than kills
+        received.append(signum)
+
+    previous = signal.signal(signal.SIGTERM, record)
+
+    def terminate_after_first_chunk(line):
+        if "2/4" in line:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    try:
+        train(tiny(tmp_path / "cut"), log=terminate_after_first_chunk)
+        assert signal.getsignal(signal.SIGTERM) is record  # the handler before the run is back after it
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    results = json.loads((tmp_path / "cut" / "results.json").read_text())
+    assert (results["stopped_early"], results["iterations"], received) == (True, 2, [])
+    assert sorted(p.name for p in (tmp_path / "cut" / "checkpoints").iterdir()) == ["2"]

@@ -6,16 +6,21 @@ the vmapped program) and the shared arguments are replicated.
 Chunk after chunk: compile the chunk once per length (AOT, timed apart), run it, refuse non-finite
 metrics or states (the last good checkpoint stays; the failed chunk's metrics go to
 nonfinite_chunk.csv, to see what turned first), append the metrics CSV, checkpoint, print a
-progress line. A chunk returns metrics as name -> (seeds, iterations) arrays, among them
-`train/env_steps`, the env steps each iteration took per seed.
+progress line. SIGTERM (a scheduler's preemption, `kill`) stops the run after the chunk in flight,
+as a wall-time limit does: its checkpoint is written and the run is evaluated. A chunk returns
+metrics as name -> (seeds, iterations) arrays, among them `train/env_steps`, the env steps each
+iteration took per seed.
 """
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import jax
 import numpy as np
@@ -81,6 +86,21 @@ def shard_over_seeds(states: Any, args: tuple, num_seeds: int) -> tuple[Any, tup
     return jax.device_put(states, split), jax.device_put(args, whole), len(devices)
 
 
+@contextlib.contextmanager
+def sigterm_requests_stop() -> Iterator[threading.Event]:
+    """While open, SIGTERM sets the yielded event instead of ending the process (main thread only:
+    elsewhere the event never sets); the previous handler comes back on exit."""
+    requested = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield requested
+        return
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: requested.set())
+    try:
+        yield requested
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def resume_from(out: Path, states: Any) -> Progress:
     """The latest checkpoint's states in `out` (or `states` if there is none); later metrics rows dropped."""
     checkpoints = Checkpoints(out / "checkpoints")
@@ -109,7 +129,8 @@ def run_chunks(
     """Run iterations progress.done+1 .. total, `per_call` per compiled call of `make_chunk(length)`.
 
     make_chunk(length)(states, *args) -> (states, metrics); describe(done, total, sps, metrics) is the
-    progress line. With max_seconds > 0, stop after the first chunk that ends past that wall time."""
+    progress line. With max_seconds > 0, stop after the first chunk that ends past that wall time;
+    on SIGTERM, after the chunk in flight."""
     progress.states, args, progress.seed_devices = shard_over_seeds(progress.states, args, len(seeds))
     if progress.seed_devices > 1:
         log(f"{len(seeds)} seeds split over {progress.seed_devices} devices")
@@ -117,7 +138,9 @@ def run_chunks(
     metrics_csv = MetricsCSV(out / "metrics.csv")
     compiled: dict[int, Any] = {}
     started = time.perf_counter()
-    try:
+    with contextlib.ExitStack() as cleanup:
+        stop_requested = cleanup.enter_context(sigterm_requests_stop())
+        cleanup.callback(checkpoints.close)
         while progress.done < total:
             length = min(per_call, total - progress.done)
             if length not in compiled:
@@ -148,10 +171,10 @@ def run_chunks(
             log(describe(progress.done, total, steps / max(seconds, 1e-9), chunk_metrics))
             if on_chunk is not None:
                 on_chunk(progress.done, chunk_metrics)
-            if max_seconds and time.perf_counter() - started > max_seconds and progress.done < total:
+            past_limit = max_seconds and time.perf_counter() - started > max_seconds
+            if (past_limit or stop_requested.is_set()) and progress.done < total:
                 progress.stopped_early = True
-                log(f"stopping after iteration {progress.done} of {total}: past max_seconds={max_seconds:g}")
+                why = f"past max_seconds={max_seconds:g}" if past_limit else "SIGTERM received"
+                log(f"stopping after iteration {progress.done} of {total}: {why}")
                 break
-    finally:
-        checkpoints.close()
     return progress
