@@ -20,6 +20,7 @@ if _CPU_SCHEDULER_FLAG.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
 
 MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-ant", "blocked-walker", "blocked-swimmer", "biased-pendulum")
 BACKENDS = ("mjx",)
+SOLVER_LOOPS = ("while", "scan", "unrolled")  # how MJX's constraint solver iterates (envs.mjx_solver)
 
 
 def check_options(name: str, factory: Callable[..., Any], options: dict[str, Any]) -> None:
@@ -63,4 +64,15 @@ def make(name: str, **options: Any) -> Any:
     return factory(**options)
 
 
-__all__ = ["MUJOCO_TASKS", "GridMap", "Gridworld", "MapError", "State", "make", "make_gridworld", "names", "parse_map"]
+__all__ = [
+    "MUJOCO_TASKS",
+    "SOLVER_LOOPS",
+    "GridMap",
+    "Gridworld",
+    "MapError",
+    "State",
+    "make",
+    "make_gridworld",
+    "names",
+    "parse_map",
+]

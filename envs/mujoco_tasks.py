@@ -33,6 +33,7 @@ with contextlib.redirect_stdout(io.StringIO()):  # mjx prints a notice when the 
     from mujoco import mjx
 
 from envs.core import State, continuous_constraint_inputs
+from envs.mjx_solver import SOLVER_LOOPS, solver_loop
 from envs.mujoco_models import MODEL_FILES, load_model
 from envs.transition_noise import NOISE_MODES, add_noise, draw
 
@@ -174,6 +175,7 @@ class MujocoTask:
     physics: str
     observation: str
     horizon: int
+    solver_loop: str = "while"  # how MJX's constraint solver loops (envs.mjx_solver)
 
     def __post_init__(self) -> None:
         spec, model_file = TASKS[self.name], MODEL_FILES[self.name]
@@ -208,6 +210,7 @@ class MujocoTask:
             "physics": self.physics,
             "observation": self.observation,
             "horizon": self.horizon,
+            "solver_loop": self.solver_loop,
         }
 
     def constraint_inputs(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array):
@@ -247,7 +250,9 @@ class MujocoTask:
     def physics_step(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
         """`frame_skip` MJX steps with the control held."""
         data = data.replace(ctrl=action)
-        return jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d), data)
+        unroll = self.solver_loop == "unrolled"
+        with solver_loop(self.solver_loop):
+            return jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d), data, unroll=unroll)
 
     def step(self, state: State, action: jax.Array) -> State:
         """One environment step with the task's transition noise; `done` stays 1 once an episode ended."""
@@ -292,8 +297,10 @@ def make_mujoco_task(
     physics: str | None = None,
     observation: str = "state",
     horizon: int | None = None,
+    solver_loop: str = "while",
 ) -> MujocoTask:
-    """Build a task; `physics=None` takes the task's default mode (`DEFAULT_PHYSICS`)."""
+    """Build a task; `physics=None` takes the task's default mode (`DEFAULT_PHYSICS`); `solver_loop`
+    is how MJX's solver iterates (`envs.mjx_solver.SOLVER_LOOPS`)."""
     if name not in TASKS:
         raise ValueError(f"unknown MuJoCo task {name!r}; available: {', '.join(TASKS)}")
     if not np.isfinite(noise_std) or noise_std < 0:
@@ -308,7 +315,9 @@ def make_mujoco_task(
     horizon = TASKS[name].horizon if horizon is None else int(horizon)
     if horizon < 1:
         raise ValueError(f"horizon={horizon} must be a positive number of steps")
-    return MujocoTask(name, float(noise_std), noise_mode, physics, observation, horizon)
+    if solver_loop not in SOLVER_LOOPS:
+        raise ValueError(f"solver_loop={solver_loop!r} is not one of {', '.join(SOLVER_LOOPS)}")
+    return MujocoTask(name, float(noise_std), noise_mode, physics, observation, horizon, solver_loop)
 
 
 # Decided by the measured deviation of fast from faithful (docs/benchmarks.md, "Physics modes"):

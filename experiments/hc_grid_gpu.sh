@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Blocked HalfCheetah, sigma 0.1, the seven ICRL methods, 4 seeds, the full preset budget, one method
-# after the other, on one GPU machine across several device commands: `start` picks XLA's flags (the
-# default, or while loops as CUDA graphs where they step a small batch faster and the run still goes),
-# launches the grid in its own process session (it outlives the command while the machine stays
+# after the other, on one GPU machine across several device commands: `start` picks how MJX's solver
+# loops (envs.mjx_solver: while, scan, unrolled) and XLA's flags (the default, or loops as CUDA
+# graphs) by a probe of the 40-env step (a sampling chain's batch), launches the grid in its own process session (it outlives the command while the machine stays
 # warm) and waits; `wait` waits again. Both return before SECONDS and leave the small outputs
 # (results, metrics, timing, logs; no checkpoints) in OUT_DIR/grid.tar.gz.
 # With REMAKE_EXPERT=1, `start` first remakes the HalfCheetah expert file with make_experts.sh
@@ -11,7 +11,10 @@
 # With MAX_SECONDS=S, each method stops cleanly after the first chunk that ends past S seconds and is
 # evaluated there (results.json says `stopped_early` and how many iterations ran): set it to what
 # is left of a session's device time, so that a run cut by the lease still has its evaluation.
-# With PROBE=0, `start` skips the step probes (about a minute) and keeps XLA's default flags.
+# The probe times each pairing and keeps the one with the least 120 x (ms per step) + 4 x (compile s): a
+# UAICRL iteration is about 2,400 sequential env steps, mostly of small batches (50 iterations: 120,000
+# steps), and its program compiles about four env steps (sampling, generation, forward, evaluation).
+# With PROBE=0, `start` skips the probes (a few minutes) and keeps MJX's while loop and XLA's defaults.
 # SIGTERM to a method's process (`pkill -TERM -f "experiments[.]mujoco_grid run"`) stops it after its chunk in flight, evaluated.
 # usage: [REMAKE_EXPERT=1] [MAX_SECONDS=S] [PROBE=0] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
 set -u
@@ -25,29 +28,37 @@ source "$(dirname "$0")/gpu_common.sh"
 mkdir -p "$out" "$work"
 export JAX_COMPILATION_CACHE_DIR=$work/jax_cache  # a resumed or retried cell compiles nothing again
 
-step_ms() {  # ms per env step of 40 HalfCheetah envs (a sampling chain's batch) under XLA_FLAGS=$1
-  step_probe 40 "$1" "$work/env.json" | cut -d' ' -f2
+probe_score() {  # SOLVER_LOOP FLAGS_NAME: "<score> <ms/step> <compile s>" of the 40-env step, or nothing
+  local flags=""; [ "$2" = graphs ] && flags=$GRAPHS_FLAGS
+  step_probe 40 "$flags" "$work/probe_$1_$2.json" "$1" |
+    awk '{ printf "%.0f %s %s\n", 120 * $2 + 4 * $3, $2, $3 }'
 }
 
 if [ "$mode" = start ]; then
   print_versions | tee "$work/gpu.txt"
-  flags=""
+  flags="" loop=while best=""
   if [ "${PROBE:-1}" = 0 ]; then
     echo "step probes skipped (PROBE=0)" | tee -a "$work/gpu.txt"
   else
-    default_ms=$(step_ms "") graphs_ms=$(step_ms "$GRAPHS_FLAGS")
-    echo "40 envs, ms per step: default ${default_ms:-failed}, graphs ${graphs_ms:-failed}" | tee -a "$work/gpu.txt"
+    echo "40 envs: solver loop, XLA flags, score, ms per step, compile s" | tee -a "$work/gpu.txt"
+    for pairing in "while default" "scan default" "unrolled default" "scan graphs" "unrolled graphs"; do
+      result=$(probe_score $pairing)
+      echo "$pairing ${result:-failed}" | tee -a "$work/gpu.txt"
+      score=${result%% *}
+      if [ -n "$result" ] && { [ -z "$best" ] || [ "$score" -lt "$best" ]; }; then
+        best=$score loop=${pairing% *} flags=""
+        [ "${pairing#* }" = graphs ] && flags=$GRAPHS_FLAGS
+      fi
+    done
   fi
-  if [ -n "${graphs_ms:-}" ] && python3 -c "import sys; sys.exit(not $graphs_ms < 0.9 * ${default_ms:-1e9})"; then
-    flags=$GRAPHS_FLAGS
-  fi
-  echo "XLA_FLAGS=$flags" | tee -a "$work/gpu.txt"
+  echo "solver_loop=$loop XLA_FLAGS=$flags" | tee -a "$work/gpu.txt"
   expert=experts/blocked-halfcheetah-0.1.npz
   cat > "$work/grid.sh" <<INNER
 cd $PWD
-grid() {  # XLA_FLAGS METHOD: the HalfCheetah cell of METHOD (resumed if it has a checkpoint)
+grid() {  # XLA_FLAGS SOLVER_LOOP METHOD: the HalfCheetah cell of METHOD (resumed if it has a checkpoint)
   XLA_FLAGS="\$1" python3 -m experiments.mujoco_grid run --experts $work/experts --out $work/grid \
-    --tasks blocked-halfcheetah --noises 0.1 --methods \$2 --set loop.max_seconds=${MAX_SECONDS:-0}
+    --tasks blocked-halfcheetah --noises 0.1 --methods \$3 --set loop.max_seconds=${MAX_SECONDS:-0} \
+    --set env.solver_loop=\$2
 }
 mkdir -p $work/experts
 if [ "${REMAKE_EXPERT:-0}" = 1 ]; then
@@ -58,7 +69,7 @@ fi
 [ -f $work/experts/blocked-halfcheetah-0.1.npz ] || cp $expert $work/experts/
 for method in $methods; do
   start=\$(date +%s)
-  grid "$flags" \$method > $work/\$method.log 2>&1 || grid "" \$method >> $work/\$method.log 2>&1
+  grid "$flags" $loop \$method > $work/\$method.log 2>&1 || grid "" $loop \$method >> $work/\$method.log 2>&1
   echo "\$method: \$(( \$(date +%s) - start )) s wall (process start to end, compiles included)" >> $work/walls.txt
 done
 echo done >> $work/walls.txt
@@ -69,5 +80,5 @@ fi
 while [ $(( deadline - $(date +%s) )) -gt 25 ] && ! grep -q '^done' "$work/walls.txt" 2>/dev/null; do sleep 10; done
 cat "$work/walls.txt" 2>/dev/null
 for log in "$work"/*.log; do echo "== $log"; tail -n 4 "$log"; done
-(cd "$work" && tar czf "$out/grid.tar.gz" --exclude=checkpoints gpu.txt walls.txt ./*.log grid experts 2>/dev/null)
+(cd "$work" && tar czf "$out/grid.tar.gz" --exclude=checkpoints gpu.txt walls.txt ./*.log ./probe_* grid experts 2>/dev/null)
 true

@@ -204,6 +204,7 @@ def test_ant_state_layout_drops_the_zero_contact_forces():
         ({"name": "blocked-ant", "physics": "exact"}, "physics='exact' is not one of faithful, fast"),
         ({"name": "blocked-ant", "backend": "generalized"}, "backend='generalized' is not available"),
         ({"name": "blocked-ant", "observation": "pixels"}, "observation='pixels' is not one of state, benchmark"),
+        ({"name": "blocked-ant", "solver_loop": "for"}, "solver_loop='for' is not one of while, scan, unrolled"),
         (
             {"name": "blocked-ant", "sigma": 0.1},
             "environment 'blocked-ant' has no option 'sigma'; its options are noise_std",
@@ -214,6 +215,21 @@ def test_bad_options_are_refused_with_one_clear_sentence(options, message):
     name = options.pop("name")
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
         envs.make(name, **options)
+
+
+def test_the_solver_loop_as_a_scan_gives_mjx_numbers_bit_for_bit_and_unrolled_its_rounding(compiled):
+    """MJX's solver stops at its tolerance or after 4 iterations (fast physics); the masked scan must
+    stop where it does, warm start included (three steps), and the unrolled scan differ in rounding only."""
+    task = compiled("blocked-halfcheetah")
+    states = jax.tree.map(lambda leaf: leaf[:256], task.replay_states())
+    actions = task.actions()[:256]
+    observations = {}
+    for loop in envs.SOLVER_LOOPS:
+        step = jax.vmap(envs.make("blocked-halfcheetah", physics="fast", solver_loop=loop).step)
+        three_steps = jax.jit(lambda s, step=step: jax.lax.scan(lambda s, _: (step(s, actions),) * 2, s, length=3)[1])
+        observations[loop] = np.asarray(three_steps(states).obs)
+    np.testing.assert_array_equal(observations["scan"], observations["while"])
+    assert 0 < np.abs(observations["unrolled"][0] - observations["while"][0]).max() < 1e-3
 
 
 def test_brax_training_wrappers_reset_episodes_at_their_length():

@@ -34,6 +34,7 @@ class EnvConfig:
     noise_std: float = 0.1  # MuJoCo tasks: sigma of the Gaussian transition noise
     noise_mode: str = "gaussian"  # MuJoCo tasks: gaussian (paper) | reference (authors)
     physics: str | None = None  # MuJoCo tasks: faithful | fast; None: the task's default
+    solver_loop: str = "while"  # MuJoCo tasks: while | scan | unrolled (envs.mjx_solver)
 
 
 @dataclasses.dataclass(frozen=True)

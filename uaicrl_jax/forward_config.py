@@ -27,6 +27,7 @@ class ForwardEnvConfig:
     noise_std: float = 0.1  # sigma of the Gaussian transition noise (paper: 0.1, 0.01, 0.001)
     noise_mode: str = "gaussian"  # gaussian (paper) | reference (the authors' code)
     physics: str | None = None  # faithful | fast; None: the task's default (docs/benchmarks.md)
+    solver_loop: str = "while"  # while | scan | unrolled: how MJX's solver iterates (envs.mjx_solver)
     observation: str = "state"  # state | benchmark (Ant's 113-dimensional layout)
 
 

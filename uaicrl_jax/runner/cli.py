@@ -93,6 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench_env.add_argument("--noise", type=float, default=0.1, help="transition noise sigma (default: 0.1)")
     bench_env.add_argument("--noise-mode", default="gaussian", help="gaussian (the paper) or reference")
     bench_env.add_argument("--compare-brax", action="store_true", help="also time Brax's own MJX halfcheetah")
+    bench_env.add_argument(
+        "--solver-loop",
+        default="while",
+        choices=envs.SOLVER_LOOPS,
+        help="how MJX's solver iterates: while (MJX's), scan (same numbers), unrolled",
+    )
     bench_env.add_argument("--json", help="write the result here (default: print it)")
     bench_train = bench.add_parser("train", help="PPO-Lag / DLPO training throughput, Brax PPO beside it")
     bench_train.add_argument("--env", required=True, help="a MuJoCo task, e.g. blocked-halfcheetah")
@@ -138,7 +144,7 @@ def run_bench(args: argparse.Namespace) -> None:
         return
     result = bench.bench_env(
         args.env, args.num_envs, args.seeds, args.steps, args.repeats, args.physics, args.noise,
-        args.noise_mode, args.compare_brax,
+        args.noise_mode, args.compare_brax, args.solver_loop,
     )  # fmt: skip
     bench.print_env_result(result, args.json)
 

@@ -36,7 +36,13 @@ SUMMARY_METRICS = ("violation_rate", "feasible_reward", "reward", "reward_valid"
 def env_options(e) -> dict:
     """The options an env section (`EnvConfig` or `ForwardEnvConfig`) gives its task."""
     if e.name in envs.MUJOCO_TASKS:
-        return dict(noise_std=e.noise_std, noise_mode=e.noise_mode, physics=e.physics, observation=e.observation)
+        return dict(
+            noise_std=e.noise_std,
+            noise_mode=e.noise_mode,
+            physics=e.physics,
+            observation=e.observation,
+            solver_loop=e.solver_loop,
+        )
     if e.name == "point-wall":
         return {}
     return dict(
