@@ -89,12 +89,19 @@ def results_of(out: Path) -> dict[tuple[str, float, str], dict]:
     return found
 
 
+def number_text(value: float) -> str:
+    """1348.97 -> 1349.0, 0.15 -> 0.15: rewards with one decimal as Table D.1, rates to 3 digits."""
+    return f"{value:.1f}" if abs(value) >= 100 else f"{value:.3g}"
+
+
 def cell_text(results: dict | None, metric: str) -> str:
-    """mean ± std over seeds; * marks a cell stopped by its wall-time limit before its budget."""
+    """mean ± std over seeds; * marks a cell stopped (wall-time limit or SIGTERM) before its budget."""
     if results is None:
         return "–"
     summary = results["summary"][metric]
-    return f"{summary['mean']:.3g} ± {summary['std']:.2g}" + ("*" if results.get("stopped_early") else "")
+    return f"{number_text(summary['mean'])} ± {number_text(summary['std'])}" + (
+        "*" if results.get("stopped_early") else ""
+    )
 
 
 def wall_text(results: dict | None) -> str:
@@ -130,7 +137,7 @@ def table(args: argparse.Namespace) -> int:
                     )
                 print(f"| {method} | " + " | ".join(cells) + " |")
     if any(r.get("stopped_early") for r in found.values()):
-        print("\n\\* stopped by its wall-time limit (loop.max_seconds) before the preset's iterations")
+        print("\n\\* stopped before the preset's iterations (loop.max_seconds or SIGTERM), evaluated there")
     return 0
 
 

@@ -58,7 +58,7 @@ def test_a_cell_stopped_by_its_wall_time_limit_is_marked_and_resumed(tmp_path, e
     capsys.readouterr()
     assert mujoco_grid.main(["table", "--out", str(tmp_path / "grid"), "--tasks", "point-wall"]) == 0
     table = capsys.readouterr().out
-    assert "*" in table.split("| gacl |")[1] and "1 it." in table and "stopped by its wall-time limit" in table
+    assert "*" in table.split("| gacl |")[1] and "1 it." in table and "stopped before the preset's iterations" in table
     assert mujoco_grid.main(["run", *grid]) == 0  # not skipped: resumed to the whole budget
     assert "resuming" in capsys.readouterr().out
     results = mujoco_grid.results_of(tmp_path / "grid")[cell]
