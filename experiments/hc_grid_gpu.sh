@@ -14,9 +14,11 @@
 # The probe times each pairing and keeps the one with the least 120 x (ms per step) + 4 x (compile s): a
 # UAICRL iteration is about 2,400 sequential env steps, mostly of small batches (50 iterations: 120,000
 # steps), and its program compiles about four env steps (sampling, generation, forward, evaluation).
-# With PROBE=0, `start` skips the probes (a few minutes) and keeps MJX's while loop and XLA's defaults.
+# With PROBE=0, `start` skips the five probes (their compiles alone took 143 s on an H100) and runs
+# SOLVER_LOOP (default scan, which the probe of 2026-12-16 chose there: docs/benchmarks.md) with
+# XLA's defaults.
 # SIGTERM to a method's process (`pkill -TERM -f "experiments[.]mujoco_grid run"`) stops it after its chunk in flight, evaluated.
-# usage: [REMAKE_EXPERT=1] [MAX_SECONDS=S] [PROBE=0] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
+# usage: [REMAKE_EXPERT=1] [MAX_SECONDS=S] [PROBE=0 [SOLVER_LOOP=L]] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
 set -u
 mode=${1:?usage: experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]}
 out=${2:?OUT_DIR}
@@ -36,7 +38,7 @@ probe_score() {  # SOLVER_LOOP FLAGS_NAME: "<score> <ms/step> <compile s>" of th
 
 if [ "$mode" = start ]; then
   print_versions | tee "$work/gpu.txt"
-  flags="" loop=while best=""
+  flags="" loop=${SOLVER_LOOP:-scan} best=""
   if [ "${PROBE:-1}" = 0 ]; then
     echo "step probes skipped (PROBE=0)" | tee -a "$work/gpu.txt"
   else
