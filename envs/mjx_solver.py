@@ -2,9 +2,11 @@
 
 MJX (mujoco-mjx 3.17) runs the Newton/CG iterations of `mjx._src.solver.solve` in a `lax.while_loop`
 that stops once the improvement or the gradient falls below `opt.tolerance`. On a GPU the host
-decides every iteration of such a loop, so each one is a device-to-host copy of its predicate, and
-XLA cannot capture the loop as one CUDA graph; a small batch of environments, whose step is bound
-by that latency rather than by arithmetic, pays for it. `SOLVER_LOOPS`:
+decides every iteration of such a loop (a device-to-host copy of its predicate), which a small
+batch of environments, whose step is bound by latency rather than by arithmetic, pays for; with a
+fixed trip count it does not. Measured on an H100 (docs/benchmarks.md): 40 HalfCheetah envs step in
+5.27 ms with "while", 4.98 with "scan", 4.66 with "unrolled" (which compiles 4x longer), so the
+predicate is a small part of the step's latency. `SOLVER_LOOPS`:
 
 - "while": MJX's solver as it is.
 - "scan": the same iterations as a `lax.scan` of `opt.iterations` steps, each a no-op once the

@@ -2,9 +2,10 @@
 # Blocked HalfCheetah, sigma 0.1, the seven ICRL methods, 4 seeds, the full preset budget, one method
 # after the other, on one GPU machine across several device commands: `start` picks how MJX's solver
 # loops (envs.mjx_solver: while, scan, unrolled) and XLA's flags (the default, or loops as CUDA
-# graphs) by a probe of the 40-env step (a sampling chain's batch), launches the grid in its own process session (it outlives the command while the machine stays
-# warm) and waits; `wait` waits again. Both return before SECONDS and leave the small outputs
-# (results, metrics, timing, logs; no checkpoints) in OUT_DIR/grid.tar.gz.
+# graphs) by a probe of the 40-env step (a sampling chain's batch), launches the grid in its own
+# process session (it outlives the command while the machine stays warm) and waits; `wait` waits
+# again. Both return before SECONDS and leave the small outputs (results, metrics, timing, logs,
+# probes; no checkpoints) in OUT_DIR/grid.tar.gz.
 # With REMAKE_EXPERT=1, `start` first remakes the HalfCheetah expert file with make_experts.sh
 # (PPO-Lag preset, 4 seeds, best seed, feasible episodes only) and the grid learns from that one;
 # otherwise from experts/blocked-halfcheetah-0.1.npz.
