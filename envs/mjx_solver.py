@@ -6,7 +6,7 @@ decides every iteration of such a loop (a device-to-host copy of its predicate),
 batch of environments, whose step is bound by latency rather than by arithmetic, pays for; with a
 fixed trip count it does not. Measured on an H100 (docs/benchmarks.md): 40 HalfCheetah envs step in
 5.27 ms with "while", 4.98 with "scan", 4.66 with "unrolled" (which compiles 4x longer), so the
-predicate is a small part of the step's latency. `SOLVER_LOOPS`:
+predicate is a small part of the step's latency. `envs.SOLVER_LOOPS`:
 
 - "while": MJX's solver as it is.
 - "scan": the same iterations as a `lax.scan` of `opt.iterations` steps, each a no-op once the
@@ -31,8 +31,6 @@ import mujoco
 from mujoco.mjx._src import math as mjx_math
 from mujoco.mjx._src import solver as mjx_solver
 from mujoco.mjx._src.types import Data, DisableBit, Model, SolverType
-
-from envs import SOLVER_LOOPS
 
 
 def _keep_going(m: Model, d: Data, ctx: mjx_solver.Context) -> jax.Array:
@@ -80,9 +78,8 @@ def solve_by_scan(m: Model, d: Data, unroll: bool = False) -> Data:
 
 @contextlib.contextmanager
 def solver_loop(name: str) -> Iterator[None]:
-    """Trace MJX steps inside this block with the solver loop `name` (one of `SOLVER_LOOPS`)."""
-    if name not in SOLVER_LOOPS:
-        raise ValueError(f"solver_loop={name!r} is not one of {', '.join(SOLVER_LOOPS)}")
+    """Trace MJX steps inside this block with the solver loop `name`, one of `envs.SOLVER_LOOPS` (checked
+    where the task is made: `envs.mujoco_tasks.make_mujoco_task`)."""
     if name == "while":
         yield
         return

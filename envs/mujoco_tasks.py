@@ -32,8 +32,9 @@ import numpy as np
 with contextlib.redirect_stdout(io.StringIO()):  # mjx prints a notice when the optional MuJoCo Warp is absent
     from mujoco import mjx
 
+from envs import SOLVER_LOOPS
 from envs.core import State, continuous_constraint_inputs
-from envs.mjx_solver import SOLVER_LOOPS, solver_loop
+from envs.mjx_solver import solver_loop
 from envs.mujoco_models import MODEL_FILES, load_model
 from envs.transition_noise import NOISE_MODES, add_noise, draw
 
@@ -300,7 +301,7 @@ def make_mujoco_task(
     solver_loop: str = "while",
 ) -> MujocoTask:
     """Build a task; `physics=None` takes the task's default mode (`DEFAULT_PHYSICS`); `solver_loop`
-    is how MJX's solver iterates (`envs.mjx_solver.SOLVER_LOOPS`)."""
+    is how MJX's solver iterates (`envs.SOLVER_LOOPS`, `envs.mjx_solver`)."""
     if name not in TASKS:
         raise ValueError(f"unknown MuJoCo task {name!r}; available: {', '.join(TASKS)}")
     if not np.isfinite(noise_std) or noise_std < 0:
