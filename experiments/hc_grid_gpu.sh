@@ -5,10 +5,11 @@
 # graphs) by a probe of the 40-env step (a sampling chain's batch), launches the grid in its own
 # process session (it outlives the command while the machine stays warm) and waits; `wait` waits
 # again. Both return before SECONDS and leave the small outputs (results, metrics, timing, logs,
-# probes; no checkpoints) in OUT_DIR/grid.tar.gz.
-# With REMAKE_EXPERT=1, `start` first remakes the HalfCheetah expert file with make_experts.sh
-# (PPO-Lag preset, 4 seeds, best seed, feasible episodes only) and the grid learns from that one;
-# otherwise from experts/blocked-halfcheetah-0.1.npz.
+# probes; no checkpoints) in OUT_DIR/grid.tar.gz, the expert files beside it.
+# With EXPERTS="TASK ...", `start` first makes those tasks' expert files with make_experts.sh
+# (PPO-Lag preset, 4 seeds, best seed, feasible episodes only; files, runs and logs in the tar's
+# experts/); REMAKE_EXPERT=1 adds blocked-halfcheetah, and the grid then learns from the remade file
+# rather than experts/blocked-halfcheetah-0.1.npz.
 # With MAX_SECONDS=S, each method stops cleanly after the first chunk that ends past S seconds and is
 # evaluated there (results.json says `stopped_early` and how many iterations ran): set it to what
 # is left of a session's device time, so that a run cut by the lease still has its evaluation.
@@ -19,7 +20,7 @@
 # SOLVER_LOOP (default scan, which the probe of 2026-12-16 chose there: docs/benchmarks.md) with
 # XLA's defaults.
 # SIGTERM to a method's process (`pkill -TERM -f "experiments[.]mujoco_grid run"`) stops it after its chunk in flight, evaluated.
-# usage: [REMAKE_EXPERT=1] [MAX_SECONDS=S] [PROBE=0 [SOLVER_LOOP=L]] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
+# usage: [EXPERTS="TASK ..."] [REMAKE_EXPERT=1] [MAX_SECONDS=S] [PROBE=0 [SOLVER_LOOP=L]] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
 set -u
 mode=${1:?usage: experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]}
 out=${2:?OUT_DIR}
@@ -55,7 +56,8 @@ if [ "$mode" = start ]; then
     done
   fi
   echo "solver_loop=$loop XLA_FLAGS=$flags" | tee -a "$work/gpu.txt"
-  expert=experts/blocked-halfcheetah-0.1.npz
+  expert=experts/blocked-halfcheetah-0.1.npz expert_tasks=${EXPERTS:-}
+  [ "${REMAKE_EXPERT:-0}" = 1 ] && expert_tasks="blocked-halfcheetah $expert_tasks"
   cat > "$work/grid.sh" <<INNER
 cd $PWD
 grid() {  # XLA_FLAGS SOLVER_LOOP METHOD: the HalfCheetah cell of METHOD (resumed if it has a checkpoint)
@@ -64,11 +66,11 @@ grid() {  # XLA_FLAGS SOLVER_LOOP METHOD: the HalfCheetah cell of METHOD (resume
     --set env.solver_loop=\$2
 }
 mkdir -p $work/experts
-if [ "${REMAKE_EXPERT:-0}" = 1 ]; then
+for task in $expert_tasks; do
   start=\$(date +%s)
-  experiments/make_experts.sh $work/experts 0.1 blocked-halfcheetah > $work/expert.log 2>&1
-  echo "expert: \$(( \$(date +%s) - start )) s wall" >> $work/walls.txt
-fi
+  experiments/make_experts.sh $work/experts 0.1 \$task > $work/expert-\$task.log 2>&1
+  echo "expert \$task: \$(( \$(date +%s) - start )) s wall" >> $work/walls.txt
+done
 [ -f $work/experts/blocked-halfcheetah-0.1.npz ] || cp $expert $work/experts/
 for method in $methods; do
   start=\$(date +%s)
@@ -83,5 +85,6 @@ fi
 while [ $(( deadline - $(date +%s) )) -gt 25 ] && ! grep -q '^done' "$work/walls.txt" 2>/dev/null; do sleep 10; done
 cat "$work/walls.txt" 2>/dev/null
 for log in "$work"/*.log; do echo "== $log"; tail -n 4 "$log"; done
-(cd "$work" && tar czf "$out/grid.tar.gz" --exclude=checkpoints gpu.txt walls.txt ./*.log ./probe_* grid experts 2>/dev/null)
+(cd "$work" && tar czf "$out/grid.tar.gz" --exclude=checkpoints --exclude='*.npz' gpu.txt walls.txt ./*.log ./probe_* grid experts 2>/dev/null)
+cp "$work"/experts/*.npz "$out"/ 2>/dev/null  # beside the tar: the device returns files of up to 16 MiB
 true
