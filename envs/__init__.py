@@ -21,6 +21,7 @@ if _CPU_SCHEDULER_FLAG.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
 MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-ant", "blocked-walker", "blocked-swimmer", "biased-pendulum")
 BACKENDS = ("mjx",)
 SOLVER_LOOPS = ("while", "scan", "unrolled")  # how MJX's constraint solver iterates (envs.mjx_solver)
+LINE_SEARCHES = ("scan", "while")  # how its line search iterates (envs.mjx_solver)
 
 
 def check_options(name: str, factory: Callable[..., Any], options: dict[str, Any]) -> None:
@@ -67,6 +68,7 @@ def make(name: str, **options: Any) -> Any:
 __all__ = [
     "MUJOCO_TASKS",
     "SOLVER_LOOPS",
+    "LINE_SEARCHES",
     "GridMap",
     "Gridworld",
     "MapError",

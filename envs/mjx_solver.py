@@ -1,4 +1,4 @@
-"""How MJX's constraint solver loops over its iterations: MJX's own `while_loop`, or a fixed-length scan.
+"""How MJX's constraint solver and its line search loop: MJX's own loops, or the same steps looped otherwise.
 
 MJX (mujoco-mjx 3.17) runs the Newton/CG iterations of `mjx._src.solver.solve` in a `lax.while_loop`
 that stops once the improvement or the gradient falls below `opt.tolerance`. On a GPU the host
@@ -16,8 +16,20 @@ predicate is a small part of the step's latency. `envs.SOLVER_LOOPS`:
 - "unrolled": that scan unrolled into straight-line code (a longer compile; XLA fuses across
   iterations, so the rounding, not the method, differs from "while").
 
-`solver_loop(name)` is a context manager that puts the chosen solve in MJX's place while a step is
-traced; the choice lands in the compiled program, and nothing changes outside the block.
+Inside each iteration MJX's line search is a `lax.scan` of `opt.ls_iterations` steps that turn into
+no-ops once the search has converged (MJX writes it so for reverse-mode autodiff). Under `vmap` a
+no-op still computes its step and selects the old value, so every env pays all `ls_iterations`
+steps (50 in the faithful model files, 6 in "fast") whether it needed two or fifty.
+`envs.LINE_SEARCHES`:
+
+- "scan": MJX's line search as it is.
+- "while": the same steps in a `lax.while_loop` on MJX's own stop test (which includes the
+  `ls_iterations` cap), so a batch stops at its slowest env's last step: the same numbers, bit for
+  bit (tests/test_mujoco_tasks.py), and no gradients through the physics (nothing here takes them).
+
+`solver_loop(name, line_search)` is a context manager that puts the chosen solve and line search in
+MJX's place while a step is traced; the choice lands in the compiled program, and nothing changes
+outside the block.
 """
 
 from __future__ import annotations
@@ -76,16 +88,23 @@ def solve_by_scan(m: Model, d: Data, unroll: bool = False) -> Data:
     return d.tree_replace({"qfrc_constraint": ctx.qfrc_constraint, "qacc": ctx.qacc, "_impl.efc_force": ctx.efc_force})
 
 
+def _line_search_by_while(cond_fun, body_fun, init_val, max_iter):
+    """MJX's `_while_loop_scan` as a while loop: MJX's `cond_fun` itself stops at `max_iter`."""
+    del max_iter
+    return jax.lax.while_loop(cond_fun, body_fun, init_val)
+
+
 @contextlib.contextmanager
-def solver_loop(name: str) -> Iterator[None]:
-    """Trace MJX steps inside this block with the solver loop `name`, one of `envs.SOLVER_LOOPS` (checked
-    where the task is made: `envs.mujoco_tasks.make_mujoco_task`)."""
-    if name == "while":
-        yield
-        return
-    original = mjx_solver.solve
-    mjx_solver.solve = lambda m, d: solve_by_scan(m, d, unroll=name == "unrolled")
+def solver_loop(name: str, line_search: str = "scan") -> Iterator[None]:
+    """Trace MJX steps inside this block with the solver loop `name` (`envs.SOLVER_LOOPS`) and the
+    line search `line_search` (`envs.LINE_SEARCHES`), both checked where the task is made
+    (`envs.mujoco_tasks.make_mujoco_task`)."""
+    original_solve, original_line_search = mjx_solver.solve, mjx_solver._while_loop_scan
+    if name != "while":
+        mjx_solver.solve = lambda m, d: solve_by_scan(m, d, unroll=name == "unrolled")
+    if line_search == "while":
+        mjx_solver._while_loop_scan = _line_search_by_while
     try:
         yield
     finally:
-        mjx_solver.solve = original
+        mjx_solver.solve, mjx_solver._while_loop_scan = original_solve, original_line_search

@@ -32,7 +32,7 @@ import numpy as np
 with contextlib.redirect_stdout(io.StringIO()):  # mjx prints a notice when the optional MuJoCo Warp is absent
     from mujoco import mjx
 
-from envs import SOLVER_LOOPS
+from envs import LINE_SEARCHES, SOLVER_LOOPS
 from envs.core import State, continuous_constraint_inputs
 from envs.mjx_solver import solver_loop
 from envs.mujoco_models import MODEL_FILES, load_model
@@ -177,6 +177,7 @@ class MujocoTask:
     observation: str
     horizon: int
     solver_loop: str = "while"  # how MJX's constraint solver loops (envs.mjx_solver)
+    line_search: str = "scan"  # how its line search loops (envs.mjx_solver)
 
     def __post_init__(self) -> None:
         spec, model_file = TASKS[self.name], MODEL_FILES[self.name]
@@ -212,6 +213,7 @@ class MujocoTask:
             "observation": self.observation,
             "horizon": self.horizon,
             "solver_loop": self.solver_loop,
+            "line_search": self.line_search,
         }
 
     def constraint_inputs(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array):
@@ -252,7 +254,7 @@ class MujocoTask:
         """`frame_skip` MJX steps with the control held."""
         data = data.replace(ctrl=action)
         unroll = self.solver_loop == "unrolled"
-        with solver_loop(self.solver_loop):
+        with solver_loop(self.solver_loop, self.line_search):
             return jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d), data, unroll=unroll)
 
     def step(self, state: State, action: jax.Array) -> State:
@@ -299,9 +301,12 @@ def make_mujoco_task(
     observation: str = "state",
     horizon: int | None = None,
     solver_loop: str = "while",
+    line_search: str | None = None,
 ) -> MujocoTask:
     """Build a task; `physics=None` takes the task's default mode (`DEFAULT_PHYSICS`); `solver_loop`
-    is how MJX's solver iterates (`envs.SOLVER_LOOPS`, `envs.mjx_solver`)."""
+    and `line_search` are how MJX's solver and its line search iterate (`envs.SOLVER_LOOPS`,
+    `envs.LINE_SEARCHES`, `envs.mjx_solver`; `line_search=None`: the physics mode's
+    `DEFAULT_LINE_SEARCH`)."""
     if name not in TASKS:
         raise ValueError(f"unknown MuJoCo task {name!r}; available: {', '.join(TASKS)}")
     if not np.isfinite(noise_std) or noise_std < 0:
@@ -318,7 +323,10 @@ def make_mujoco_task(
         raise ValueError(f"horizon={horizon} must be a positive number of steps")
     if solver_loop not in SOLVER_LOOPS:
         raise ValueError(f"solver_loop={solver_loop!r} is not one of {', '.join(SOLVER_LOOPS)}")
-    return MujocoTask(name, float(noise_std), noise_mode, physics, observation, horizon, solver_loop)
+    line_search = DEFAULT_LINE_SEARCH.get(physics, "scan") if line_search is None else line_search
+    if line_search not in LINE_SEARCHES:
+        raise ValueError(f"line_search={line_search!r} is not one of {', '.join(LINE_SEARCHES)}")
+    return MujocoTask(name, float(noise_std), noise_mode, physics, observation, horizon, solver_loop, line_search)
 
 
 # Decided by the measured deviation of fast from faithful (docs/benchmarks.md, "Physics modes"):
@@ -331,3 +339,8 @@ DEFAULT_PHYSICS = {
     "blocked-swimmer": "fast",  # no contacts: both modes give the same numbers
     "biased-pendulum": "fast",  # only joint limits: the same numbers
 }
+
+# Both give the same numbers (envs.mjx_solver); the choice is speed. Faithful models allow 50
+# line-search steps, which "scan" computes in full for every env of a batch; "fast" allows 6, too
+# few for a while loop's per-step overhead to pay off. Measured: docs/benchmarks.md, "Line search".
+DEFAULT_LINE_SEARCH = {"faithful": "while", "fast": "scan"}

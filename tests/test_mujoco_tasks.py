@@ -205,6 +205,7 @@ def test_ant_state_layout_drops_the_zero_contact_forces():
         ({"name": "blocked-ant", "backend": "generalized"}, "backend='generalized' is not available"),
         ({"name": "blocked-ant", "observation": "pixels"}, "observation='pixels' is not one of state, benchmark"),
         ({"name": "blocked-ant", "solver_loop": "for"}, "solver_loop='for' is not one of while, scan, unrolled"),
+        ({"name": "blocked-ant", "line_search": "bisect"}, "line_search='bisect' is not one of scan, while"),
         (
             {"name": "blocked-ant", "sigma": 0.1},
             "environment 'blocked-ant' has no option 'sigma'; its options are noise_std",
@@ -230,6 +231,22 @@ def test_the_solver_loop_as_a_scan_gives_mjx_numbers_bit_for_bit_and_unrolled_it
         observations[loop] = np.asarray(three_steps(states).obs)
     np.testing.assert_array_equal(observations["scan"], observations["while"])
     assert 0 < np.abs(observations["unrolled"][0] - observations["while"][0]).max() < 1e-3
+
+
+def test_the_line_search_as_a_while_loop_gives_mjx_numbers_bit_for_bit(compiled):
+    """Faithful physics allows 50 line-search steps; the while loop must stop where MJX's masked scan
+    turns into no-ops (three steps from states of the published demonstrations, warm start included)."""
+    task = compiled("blocked-halfcheetah")
+    states = jax.tree.map(lambda leaf: leaf[:64], task.replay_states())
+    actions = task.actions()[:64]
+    observations, while_loops = {}, {}
+    for line_search in envs.LINE_SEARCHES:
+        step = jax.vmap(envs.make("blocked-halfcheetah", physics="faithful", line_search=line_search).step)
+        three_steps = jax.jit(lambda s, step=step: jax.lax.scan(lambda s, _: (step(s, actions),) * 2, s, length=3)[1])
+        observations[line_search] = np.asarray(three_steps(states).obs)
+        while_loops[line_search] = str(jax.make_jaxpr(step)(states, actions)).count("while[")
+    assert while_loops["while"] > while_loops["scan"]  # the line search really is a while loop there
+    np.testing.assert_array_equal(observations["while"], observations["scan"])
 
 
 def test_brax_training_wrappers_reset_episodes_at_their_length():

@@ -99,6 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
         choices=envs.SOLVER_LOOPS,
         help="how MJX's solver iterates: while (MJX's), scan (same numbers), unrolled",
     )
+    bench_env.add_argument(
+        "--line-search",
+        choices=envs.LINE_SEARCHES,
+        help="how its line search iterates: scan (MJX's) or while (same numbers); default: the physics mode's",
+    )
     bench_env.add_argument("--json", help="write the result here (default: print it)")
     bench_train = bench.add_parser("train", help="PPO-Lag / DLPO training throughput, Brax PPO beside it")
     bench_train.add_argument("--env", required=True, help="a MuJoCo task, e.g. blocked-halfcheetah")
@@ -144,7 +149,7 @@ def run_bench(args: argparse.Namespace) -> None:
         return
     result = bench.bench_env(
         args.env, args.num_envs, args.seeds, args.steps, args.repeats, args.physics, args.noise,
-        args.noise_mode, args.compare_brax, args.solver_loop,
+        args.noise_mode, args.compare_brax, args.solver_loop, args.line_search,
     )  # fmt: skip
     bench.print_env_result(result, args.json)
 

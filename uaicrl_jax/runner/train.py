@@ -42,6 +42,7 @@ def env_options(e) -> dict:
             physics=e.physics,
             observation=e.observation,
             solver_loop=e.solver_loop,
+            line_search=e.line_search,
         )
     if e.name == "point-wall":
         return {}
