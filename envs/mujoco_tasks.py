@@ -301,12 +301,11 @@ def make_mujoco_task(
     observation: str = "state",
     horizon: int | None = None,
     solver_loop: str = "while",
-    line_search: str | None = None,
+    line_search: str = "scan",
 ) -> MujocoTask:
     """Build a task; `physics=None` takes the task's default mode (`DEFAULT_PHYSICS`); `solver_loop`
     and `line_search` are how MJX's solver and its line search iterate (`envs.SOLVER_LOOPS`,
-    `envs.LINE_SEARCHES`, `envs.mjx_solver`; `line_search=None`: the physics mode's
-    `DEFAULT_LINE_SEARCH`)."""
+    `envs.LINE_SEARCHES`, `envs.mjx_solver`)."""
     if name not in TASKS:
         raise ValueError(f"unknown MuJoCo task {name!r}; available: {', '.join(TASKS)}")
     if not np.isfinite(noise_std) or noise_std < 0:
@@ -323,7 +322,6 @@ def make_mujoco_task(
         raise ValueError(f"horizon={horizon} must be a positive number of steps")
     if solver_loop not in SOLVER_LOOPS:
         raise ValueError(f"solver_loop={solver_loop!r} is not one of {', '.join(SOLVER_LOOPS)}")
-    line_search = DEFAULT_LINE_SEARCH.get(physics, "scan") if line_search is None else line_search
     if line_search not in LINE_SEARCHES:
         raise ValueError(f"line_search={line_search!r} is not one of {', '.join(LINE_SEARCHES)}")
     return MujocoTask(name, float(noise_std), noise_mode, physics, observation, horizon, solver_loop, line_search)
@@ -339,8 +337,3 @@ DEFAULT_PHYSICS = {
     "blocked-swimmer": "fast",  # no contacts: both modes give the same numbers
     "biased-pendulum": "fast",  # only joint limits: the same numbers
 }
-
-# Both give the same numbers (envs.mjx_solver); the choice is speed. Faithful models allow 50
-# line-search steps, which "scan" computes in full for every env of a batch; "fast" allows 6, too
-# few for a while loop's per-step overhead to pay off. Measured: docs/benchmarks.md, "Line search".
-DEFAULT_LINE_SEARCH = {"faithful": "while", "fast": "scan"}

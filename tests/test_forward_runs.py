@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -56,6 +57,10 @@ def test_resume_continues_and_a_changed_config_is_refused(tmp_path, capsys):
     assert [r["iteration"] for r in read_rows(out / "metrics.csv")][-2:] == ["6", "6"]
     assert main(["train", "--method", "ppo-lag", "--out", str(out), *TINY]) == 2
     assert "already exists and is not empty" in capsys.readouterr().err
+    moved = tmp_path / "moved"  # as a run carried to another machine: it continues where it now is
+    shutil.move(out, moved)
+    assert main(["train", "--out", str(moved), "--resume", "--iterations", "8"]) == 0
+    assert json.loads((moved / "results.json").read_text())["updates"] == 8 and not out.exists()
 
 
 def test_expert_from_a_run_has_the_requested_episodes_and_metadata(tmp_path, capsys):

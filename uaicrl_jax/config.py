@@ -35,7 +35,7 @@ class EnvConfig:
     noise_mode: str = "gaussian"  # MuJoCo tasks: gaussian (paper) | reference (authors)
     physics: str | None = None  # MuJoCo tasks: faithful | fast; None: the task's default
     solver_loop: str = "while"  # MuJoCo tasks: while | scan | unrolled (envs.mjx_solver)
-    line_search: str | None = None  # MuJoCo tasks: scan | while; None: the physics mode's (envs.mjx_solver)
+    line_search: str = "scan"  # MuJoCo tasks: scan | while (envs.mjx_solver)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -28,7 +28,7 @@ class ForwardEnvConfig:
     noise_mode: str = "gaussian"  # gaussian (paper) | reference (the authors' code)
     physics: str | None = None  # faithful | fast; None: the task's default (docs/benchmarks.md)
     solver_loop: str = "while"  # while | scan | unrolled: how MJX's solver iterates (envs.mjx_solver)
-    line_search: str | None = None  # scan | while: how its line search iterates; None: the physics mode's
+    line_search: str = "scan"  # scan | while: how its line search iterates (envs.mjx_solver)
     observation: str = "state"  # state | benchmark (Ant's 113-dimensional layout)
 
 

@@ -98,7 +98,7 @@ def bench_env(
     noise_mode: str = "gaussian",
     compare_brax: bool = False,
     solver_loop: str = "while",
-    line_search: str | None = None,
+    line_search: str = "scan",
 ) -> dict[str, Any]:
     """Throughput of `name` (and optionally Brax's MJX HalfCheetah) as a JSON-ready dict."""
     import envs
@@ -108,8 +108,14 @@ def bench_env(
             raise ValueError(f"{label} {value} must be at least 1")
     if name not in envs.MUJOCO_TASKS:
         raise ValueError(f"bench env measures the MuJoCo tasks ({', '.join(envs.MUJOCO_TASKS)}), not {name!r}")
-    env = envs.make(name, noise_std=noise_std, noise_mode=noise_mode, physics=physics, solver_loop=solver_loop,
-                    line_search=line_search)
+    env = envs.make(
+        name,
+        noise_std=noise_std,
+        noise_mode=noise_mode,
+        physics=physics,
+        solver_loop=solver_loop,
+        line_search=line_search,
+    )
     low, high = env.action_low, env.action_high
     result = {
         "env": name,

@@ -101,8 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench_env.add_argument(
         "--line-search",
+        default="scan",
         choices=envs.LINE_SEARCHES,
-        help="how its line search iterates: scan (MJX's) or while (same numbers); default: the physics mode's",
+        help="how its line search iterates: scan (MJX's) or while (same numbers)",
     )
     bench_env.add_argument("--json", help="write the result here (default: print it)")
     bench_train = bench.add_parser("train", help="PPO-Lag / DLPO training throughput, Brax PPO beside it")
@@ -183,7 +184,8 @@ def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
         if not args.out:
             raise ConfigError("--resume needs --out, the run directory to continue")
         cls = stored_config_class(Path(args.out))
-        config = dataclasses.replace(load_run_config(Path(args.out), cls), resume=True, overwrite=False)
+        stored = load_run_config(Path(args.out), cls)  # its `out` may name where the run was before a move
+        config = dataclasses.replace(stored, out=args.out, resume=True, overwrite=False)
         length = "loop.updates" if cls is ForwardConfig else "loop.iterations"
         # --set may change only loop.max_seconds here: prepare_directory refuses any other change
         return override(config, ([f"{length}={args.iterations}"] if args.iterations else []) + args.set)
