@@ -9,7 +9,10 @@
 # With EXPERTS="TASK ...", `start` first makes those tasks' expert files with make_experts.sh
 # (PPO-Lag preset, 4 seeds, best seed, feasible episodes only; files, runs and logs in the tar's
 # experts/); REMAKE_EXPERT=1 adds blocked-halfcheetah, and the grid then learns from the remade file
-# rather than experts/blocked-halfcheetah-0.1.npz.
+# rather than experts/blocked-halfcheetah-0.1.npz. An expert training still running or stopped short
+# (Ant's takes about 28 minutes, more than one session's device time) comes back with its checkpoints
+# in OUT_DIR/expert_runs.tar.gz; with CARRIED=FILE (that tar, carried in the repository to a later
+# machine) `start` puts the runs back first, and make_experts.sh resumes them.
 # With MAX_SECONDS=S, each method stops cleanly after the first chunk that ends past S seconds and is
 # evaluated there (results.json says `stopped_early` and how many iterations ran): set it to what
 # is left of a session's device time, so that a run cut by the lease still has its evaluation.
@@ -20,7 +23,7 @@
 # SOLVER_LOOP (default scan, which the probe of 2026-12-16 chose there: docs/benchmarks.md) with
 # XLA's defaults.
 # SIGTERM to a method's process (`pkill -TERM -f "experiments[.]mujoco_grid run"`) stops it after its chunk in flight, evaluated.
-# usage: [EXPERTS="TASK ..."] [REMAKE_EXPERT=1] [MAX_SECONDS=S] [PROBE=0 [SOLVER_LOOP=L]] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
+# usage: [EXPERTS="TASK ..." [CARRIED=FILE]] [REMAKE_EXPERT=1] [MAX_SECONDS=S] [PROBE=0 [SOLVER_LOOP=L]] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
 set -u
 mode=${1:?usage: experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]}
 out=${2:?OUT_DIR}
@@ -56,6 +59,8 @@ if [ "$mode" = start ]; then
     done
   fi
   echo "solver_loop=$loop XLA_FLAGS=$flags" | tee -a "$work/gpu.txt"
+  mkdir -p "$work/experts"
+  [ -n "${CARRIED:-}" ] && tar xzf "$CARRIED" -C "$work/experts" && echo "resuming $(ls "$work/experts")" | tee -a "$work/gpu.txt"
   expert=experts/blocked-halfcheetah-0.1.npz expert_tasks=${EXPERTS:-}
   [ "${REMAKE_EXPERT:-0}" = 1 ] && expert_tasks="blocked-halfcheetah $expert_tasks"
   cat > "$work/grid.sh" <<INNER
@@ -87,4 +92,6 @@ cat "$work/walls.txt" 2>/dev/null
 for log in "$work"/*.log; do echo "== $log"; tail -n 4 "$log"; done
 (cd "$work" && tar czf "$out/grid.tar.gz" --exclude=checkpoints --exclude='*.npz' gpu.txt walls.txt ./*.log ./probe_* grid experts 2>/dev/null)
 cp "$work"/experts/*.npz "$out"/ 2>/dev/null  # beside the tar: the device returns files of up to 16 MiB
+unfinished=$(cd "$work/experts" && for run in *-ppo-lag; do [ -d "$run" ] && [ ! -f "${run%-ppo-lag}.npz" ] && echo "$run"; done)
+[ -n "$unfinished" ] && tar czf "$out/expert_runs.tar.gz" -C "$work/experts" $unfinished  # with checkpoints
 true
