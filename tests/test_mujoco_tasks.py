@@ -249,6 +249,14 @@ def test_the_line_search_as_a_while_loop_gives_mjx_numbers_bit_for_bit(compiled)
     np.testing.assert_array_equal(observations["while"], observations["scan"])
 
 
+def test_line_search_steps_are_counted_within_the_models_cap():
+    from experiments.line_search_steps import line_search_steps
+
+    counts = line_search_steps("blocked-halfcheetah", "faithful", num_envs=4, steps=2)
+    assert counts.size >= 4 * 5 * 2  # at least one search per env, physics step (frame skip 5) and env step
+    assert 1 <= counts.max() <= 50 and counts.min() >= 0  # faithful models allow 50 steps
+
+
 def test_brax_training_wrappers_reset_episodes_at_their_length():
     from brax.envs.wrappers import training
 
