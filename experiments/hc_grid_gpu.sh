@@ -70,7 +70,6 @@ grid() {  # XLA_FLAGS SOLVER_LOOP METHOD: the HalfCheetah cell of METHOD (resume
     --tasks blocked-halfcheetah --noises 0.1 --methods \$3 --set loop.max_seconds=${MAX_SECONDS:-0} \
     --set env.solver_loop=\$2
 }
-mkdir -p $work/experts
 for task in $expert_tasks; do
   start=\$(date +%s)
   experiments/make_experts.sh $work/experts 0.1 \$task > $work/expert-\$task.log 2>&1

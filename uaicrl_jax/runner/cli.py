@@ -184,8 +184,7 @@ def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
         if not args.out:
             raise ConfigError("--resume needs --out, the run directory to continue")
         cls = stored_config_class(Path(args.out))
-        stored = load_run_config(Path(args.out), cls)  # its `out` may name where the run was before a move
-        config = dataclasses.replace(stored, out=args.out, resume=True, overwrite=False)
+        config = dataclasses.replace(load_run_config(Path(args.out), cls), resume=True, overwrite=False)
         length = "loop.updates" if cls is ForwardConfig else "loop.iterations"
         # --set may change only loop.max_seconds here: prepare_directory refuses any other change
         return override(config, ([f"{length}={args.iterations}"] if args.iterations else []) + args.set)

@@ -65,12 +65,13 @@ def default_out(config: TrainConfig) -> Path:
 
 
 def load_run_config(out: Path, cls: type = TrainConfig):
-    """The resolved config (of dataclass `cls`) a run directory was started with."""
+    """The resolved config (of dataclass `cls`) a run directory was started with, its `out` that
+    directory (config.json names where the run was started, which a moved run has left)."""
     path = Path(out) / "config.json"
     if not path.is_file():
         raise TrainingError(f"{str(out)!r} holds no run to resume (no config.json); start it without --resume")
     stored = json.loads(path.read_text())["config"]
-    return from_dict(cls, stored)
+    return dataclasses.replace(from_dict(cls, stored), out=str(out))
 
 
 def prepare_directory(out: Path, config, length_field: str = "iterations") -> None:
