@@ -22,6 +22,7 @@ MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-ant", "blocked-walker", "blocked
 BACKENDS = ("mjx",)
 SOLVER_LOOPS = ("while", "scan", "unrolled")  # how MJX's constraint solver iterates (envs.mjx_solver)
 LINE_SEARCHES = ("scan", "while")  # how its line search iterates (envs.mjx_solver)
+IMPLS = ("jax", "warp")  # MJX's implementation: its JAX code, or MuJoCo Warp's kernels (warp-lang)
 
 
 def check_options(name: str, factory: Callable[..., Any], options: dict[str, Any]) -> None:
@@ -69,6 +70,7 @@ __all__ = [
     "MUJOCO_TASKS",
     "SOLVER_LOOPS",
     "LINE_SEARCHES",
+    "IMPLS",
     "GridMap",
     "Gridworld",
     "MapError",

@@ -27,6 +27,16 @@ class State:
     info: dict[str, Any] = struct.field(default_factory=dict)
 
 
+def select_state(done: jax.Array, new: Any, old: Any) -> Any:
+    """`new` where `done` (a scalar bool: call it inside `vmap`), else `old`, leaf by leaf. A
+    simulator state that merges itself (`mjx.Data.where`) does so: MuJoCo Warp's data holds
+    buffers that every env of a batch shares, which a leaf-wise select would split."""
+    merges_itself = lambda node: callable(getattr(node, "where", None))  # noqa: E731
+    return jax.tree.map(
+        lambda n, o: o.where(done, n) if merges_itself(o) else jnp.where(done, n, o), new, old, is_leaf=merges_itself
+    )
+
+
 CONSTRAINT_INPUT_CLIP = 20.0  # the authors clip the constraint nets' raw observations to +-20
 
 

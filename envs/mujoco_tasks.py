@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib.util
 import io
 from typing import Callable
 
@@ -32,7 +33,7 @@ import numpy as np
 with contextlib.redirect_stdout(io.StringIO()):  # mjx prints a notice when the optional MuJoCo Warp is absent
     from mujoco import mjx
 
-from envs import LINE_SEARCHES, SOLVER_LOOPS
+from envs import IMPLS, LINE_SEARCHES, SOLVER_LOOPS
 from envs.core import State, continuous_constraint_inputs
 from envs.mjx_solver import solver_loop
 from envs.mujoco_models import MODEL_FILES, load_model
@@ -108,10 +109,30 @@ def never_terminated(qpos: jax.Array, qvel: jax.Array) -> jax.Array:
 MAX_VALUE = 1e10  # MuJoCo's mjMAXVAL: a larger or non-finite qpos, qvel or qacc is a diverged simulation
 
 
-def reset_if_unstable(mjx_model, data: mjx.Data) -> tuple[mjx.Data, jax.Array]:
-    """C MuJoCo's safety net, which MJX lacks: a diverged state (mj_checkPos/Vel/Acc) goes back to
-    qpos0 at rest (mj_resetData). Returns the data and a bool, True where that happened."""
-    bad = jnp.zeros((), bool)
+def warp_overflow(data: mjx.Data) -> jax.Array:
+    """MuJoCo Warp's buffers ran out (bool): more candidate pairs or contacts than `naconmax`
+    (shared by all worlds of the batch) or more constraint rows than `njmax` (per world). Those
+    pairs, contacts or rows are dropped."""
+    impl = data._impl  # noqa: SLF001 (MJX keeps Warp's counters there)
+    return (jnp.maximum(impl.ncollision[0], impl.nacon[0]) > impl.naconmax) | (impl.nefc > impl.njmax)
+
+
+def quiet_solver_caps(warp_model: mjx.Model) -> mjx.Model:
+    """The model with MuJoCo Warp's printed warnings for reaching the solver's or the line search's
+    iteration cap turned off (MJX's JAX code stops there silently; "fast" physics does so by
+    design); the warnings for overflowing buffers stay on."""
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    impl = warp_model.opt._impl  # noqa: SLF001
+    quiet = impl.warn_overflow & ~int(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+    return warp_model.replace(opt=warp_model.opt.replace(_impl=impl.replace(warn_overflow=quiet)))
+
+
+def reset_if_unstable(mjx_model, data: mjx.Data, lost: jax.Array | bool = False) -> tuple[mjx.Data, jax.Array]:
+    """C MuJoCo's safety net, which MJX lacks: a diverged state (mj_checkPos/Vel/Acc), or one whose
+    step `lost` contacts (Warp's buffer overflow), goes back to qpos0 at rest (mj_resetData).
+    Returns the data and a bool, True where that happened."""
+    bad = jnp.asarray(lost, bool)
     for field in (data.qpos, data.qvel, data.qacc):
         bad |= jnp.any(~jnp.isfinite(field) | (jnp.abs(field) > MAX_VALUE))
     keep = lambda reset, kept: jnp.where(bad, reset, kept)  # noqa: E731
@@ -178,6 +199,8 @@ class MujocoTask:
     horizon: int
     solver_loop: str = "while"  # how MJX's constraint solver loops (envs.mjx_solver)
     line_search: str = "scan"  # how its line search loops (envs.mjx_solver)
+    impl: str = "jax"  # MJX's implementation: jax (MJX's own) | warp (MuJoCo Warp's kernels)
+    worlds: int = 8192  # impl warp: the most envs stepped together, all seeds (its contact buffer)
 
     def __post_init__(self) -> None:
         spec, model_file = TASKS[self.name], MODEL_FILES[self.name]
@@ -186,7 +209,11 @@ class MujocoTask:
         object.__setattr__(self, "frame_skip", model_file.frame_skip)
         object.__setattr__(self, "dt", float(model.opt.timestep) * model_file.frame_skip)
         object.__setattr__(self, "mj_model", model)
-        object.__setattr__(self, "mjx_model", mjx.put_model(model, impl="jax"))
+        object.__setattr__(self, "mjx_model", mjx.put_model(model, impl=self.impl))
+        if self.impl == "warp":
+            object.__setattr__(self, "mjx_model", quiet_solver_caps(self.mjx_model))
+            per_world = mjx.make_data(model, impl="warp")._impl.naconmax  # noqa: SLF001 (Warp's default for one world)
+            object.__setattr__(self, "naconmax", per_world * self.worlds)
         object.__setattr__(self, "action_low", np.asarray(model.actuator_ctrlrange[:, 0], np.float32))
         object.__setattr__(self, "action_high", np.asarray(model.actuator_ctrlrange[:, 1], np.float32))
 
@@ -214,6 +241,7 @@ class MujocoTask:
             "horizon": self.horizon,
             "solver_loop": self.solver_loop,
             "line_search": self.line_search,
+            "impl": self.impl,
         }
 
     def constraint_inputs(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array):
@@ -234,7 +262,7 @@ class MujocoTask:
 
     def reset(self, key: jax.Array) -> State:
         rng, qpos_key, qvel_key = jax.random.split(key, 3)
-        data = mjx.make_data(self.mjx_model)
+        data = self.empty_data()
         qpos_law, qpos_scale = self.spec.reset_qpos
         qvel_law, qvel_scale = self.spec.reset_qvel
         qpos = data.qpos + draw(qpos_key, qpos_law, data.qpos.shape, qpos_scale, data.qpos.dtype)
@@ -250,12 +278,27 @@ class MujocoTask:
             info={"cost": zero, "truncation": zero, "rng": rng, "unstable": zero},
         )
 
-    def physics_step(self, data: mjx.Data, action: jax.Array) -> mjx.Data:
-        """`frame_skip` MJX steps with the control held."""
+    def empty_data(self) -> mjx.Data:
+        """MuJoCo's data at qpos0, at rest, in this task's implementation."""
+        if self.impl == "warp":  # Warp's data is made from the C model
+            return mjx.make_data(self.mj_model, impl="warp", naconmax=self.naconmax)
+        return mjx.make_data(self.mjx_model)
+
+    def physics_step(self, data: mjx.Data, action: jax.Array) -> tuple[mjx.Data, jax.Array]:
+        """`frame_skip` MJX steps with the control held; True where Warp's buffers overflowed."""
         data = data.replace(ctrl=action)
+        if self.impl == "warp":
+
+            def substep(_, carry):
+                data, overflowed = carry
+                data = mjx.step(self.mjx_model, data)
+                return data, overflowed | warp_overflow(data)
+
+            return jax.lax.fori_loop(0, self.frame_skip, substep, (data, jnp.zeros((), bool)))
         unroll = self.solver_loop == "unrolled"
         with solver_loop(self.solver_loop, self.line_search):
-            return jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d), data, unroll=unroll)
+            data = jax.lax.fori_loop(0, self.frame_skip, lambda _, d: mjx.step(self.mjx_model, d), data, unroll=unroll)
+        return data, jnp.zeros((), bool)
 
     def step(self, state: State, action: jax.Array) -> State:
         """One environment step with the task's transition noise; `done` stays 1 once an episode ended."""
@@ -265,7 +308,8 @@ class MujocoTask:
         """`step` with the noise scale as an argument, so one program serves several sigmas."""
         data, t = state.pipeline_state["data"], state.pipeline_state["t"]
         action = jnp.clip(action, self.action_low, self.action_high).astype(data.qpos.dtype)
-        next_data, unstable = reset_if_unstable(self.mjx_model, self.physics_step(data, action))
+        next_data, overflowed = self.physics_step(data, action)
+        next_data, unstable = reset_if_unstable(self.mjx_model, next_data, overflowed)
         rng, noise_key = jax.random.split(state.info["rng"])
         qpos, qvel = add_noise(
             noise_key, next_data.qpos, next_data.qvel, noise_std, self.noise_mode,
@@ -302,10 +346,14 @@ def make_mujoco_task(
     horizon: int | None = None,
     solver_loop: str = "while",
     line_search: str = "scan",
+    impl: str = "jax",
+    worlds: int = 8192,
 ) -> MujocoTask:
     """Build a task; `physics=None` takes the task's default mode (`DEFAULT_PHYSICS`); `solver_loop`
     and `line_search` are how MJX's solver and its line search iterate (`envs.SOLVER_LOOPS`,
-    `envs.LINE_SEARCHES`, `envs.mjx_solver`)."""
+    `envs.LINE_SEARCHES`, `envs.mjx_solver`; impl jax only); `impl` is MJX's implementation
+    (`envs.IMPLS`): warp needs the warp-lang package and `worlds`, the most envs (all seeds) that
+    one step call carries, to size MuJoCo Warp's contact buffer, which all envs of a batch share."""
     if name not in TASKS:
         raise ValueError(f"unknown MuJoCo task {name!r}; available: {', '.join(TASKS)}")
     if not np.isfinite(noise_std) or noise_std < 0:
@@ -324,7 +372,17 @@ def make_mujoco_task(
         raise ValueError(f"solver_loop={solver_loop!r} is not one of {', '.join(SOLVER_LOOPS)}")
     if line_search not in LINE_SEARCHES:
         raise ValueError(f"line_search={line_search!r} is not one of {', '.join(LINE_SEARCHES)}")
-    return MujocoTask(name, float(noise_std), noise_mode, physics, observation, horizon, solver_loop, line_search)
+    if impl not in IMPLS:
+        raise ValueError(f"impl={impl!r} is not one of {', '.join(IMPLS)}")
+    if impl == "warp" and importlib.util.find_spec("warp") is None:
+        raise ValueError(
+            "impl='warp' needs the warp-lang package (pip install 'uaicrl-jax[warp]'); impl='jax' does not"
+        )
+    if int(worlds) < 1:
+        raise ValueError(f"worlds={worlds} must be a positive number of envs")
+    return MujocoTask(
+        name, float(noise_std), noise_mode, physics, observation, horizon, solver_loop, line_search, impl, int(worlds)
+    )
 
 
 # Decided by the measured deviation of fast from faithful (docs/benchmarks.md, "Physics modes"):

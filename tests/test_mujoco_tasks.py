@@ -206,6 +206,8 @@ def test_ant_state_layout_drops_the_zero_contact_forces():
         ({"name": "blocked-ant", "observation": "pixels"}, "observation='pixels' is not one of state, benchmark"),
         ({"name": "blocked-ant", "solver_loop": "for"}, "solver_loop='for' is not one of while, scan, unrolled"),
         ({"name": "blocked-ant", "line_search": "bisect"}, "line_search='bisect' is not one of scan, while"),
+        ({"name": "blocked-ant", "impl": "cuda"}, "impl='cuda' is not one of jax, warp"),
+        ({"name": "blocked-ant", "impl": "warp", "worlds": 0}, "worlds=0 must be a positive number of envs"),
         (
             {"name": "blocked-ant", "sigma": 0.1},
             "environment 'blocked-ant' has no option 'sigma'; its options are noise_std",
@@ -247,6 +249,47 @@ def test_the_line_search_as_a_while_loop_gives_mjx_numbers_bit_for_bit(compiled)
         while_loops[line_search] = str(jax.make_jaxpr(step)(states, actions)).count("while[")
     assert while_loops["while"] > while_loops["scan"]  # the line search really is a while loop there
     np.testing.assert_array_equal(observations["while"], observations["scan"])
+
+
+def test_mujoco_warp_steps_like_mjx_and_an_overflowing_contact_buffer_resets_the_batch(compiled):
+    """impl=warp (MuJoCo Warp's kernels) against MJX's JAX code from 64 states of the published
+    HalfCheetah demonstration (running, many impacts), the same noise: the same physics up to the
+    solvers' rounding (measured: median 5e-6, largest 0.005, against the noise's sigma of 0.1).
+    With the contact buffer, which the batch's envs share, sized for one env, the batch overflows
+    it, and the step resets the envs and says so (info unstable) rather than dropping contacts."""
+    task = compiled("blocked-halfcheetah")
+    observations, actions = task.record["observations"][:64], task.actions()[:64]
+
+    def two_steps(env):
+        step = jax.vmap(env.step)
+        run = jax.jit(lambda s: jax.lax.scan(lambda s, _: (step(s, actions),) * 2, s, length=2)[1])
+        return run(states_at(env, observations))
+
+    reference = two_steps(envs.make("blocked-halfcheetah", physics="fast"))
+    warp = two_steps(envs.make("blocked-halfcheetah", physics="fast", impl="warp", worlds=64))
+    gap = np.abs(np.asarray(warp.obs[0]) - np.asarray(reference.obs[0])).max(axis=1)
+    assert np.median(gap) < 1e-4 and gap.max() < 0.02
+    assert not np.any(np.asarray(warp.info["unstable"]))
+    overflowing = two_steps(envs.make("blocked-halfcheetah", physics="fast", impl="warp", worlds=1))
+    assert np.any(np.asarray(overflowing.info["unstable"]))
+
+
+def test_a_restart_keeps_mujoco_warps_shared_buffers_whole():
+    """PPO's auto-reset selects fresh states per env (envs.core.select_state); Warp's contact buffer
+    belongs to the whole batch, so it must come through as one buffer and the batch step again."""
+    from envs.core import select_state
+
+    env = envs.make("blocked-halfcheetah", physics="fast", impl="warp", worlds=4)
+    fresh = jax.vmap(env.reset)(jax.random.split(jax.random.key(1), 4))
+    actions = jnp.ones((4, env.action_size))
+    stepped = jax.jit(jax.vmap(env.step))(fresh, actions)
+    ended = jnp.array([True, False, True, False])
+    merged = jax.jit(jax.vmap(select_state))(ended, fresh, stepped)
+    picked = np.where(np.asarray(ended)[:, None], np.asarray(fresh.obs), np.asarray(stepped.obs))
+    np.testing.assert_array_equal(np.asarray(merged.obs), picked)
+    buffer = lambda state: state.pipeline_state["data"]._impl.contact__dist.shape  # noqa: E731, SLF001
+    assert buffer(merged) == buffer(stepped) == (env.naconmax,)
+    assert np.all(np.isfinite(np.asarray(jax.jit(jax.vmap(env.step))(merged, actions).obs)))
 
 
 def test_line_search_steps_are_counted_within_the_models_cap():

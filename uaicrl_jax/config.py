@@ -36,6 +36,7 @@ class EnvConfig:
     physics: str | None = None  # MuJoCo tasks: faithful | fast; None: the task's default
     solver_loop: str = "while"  # MuJoCo tasks: while | scan | unrolled (envs.mjx_solver)
     line_search: str = "scan"  # MuJoCo tasks: scan | while (envs.mjx_solver)
+    impl: str = "jax"  # MuJoCo tasks: jax (MJX's own code) | warp (MuJoCo Warp's kernels, warp-lang)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -29,6 +29,7 @@ class ForwardEnvConfig:
     physics: str | None = None  # faithful | fast; None: the task's default (docs/benchmarks.md)
     solver_loop: str = "while"  # while | scan | unrolled: how MJX's solver iterates (envs.mjx_solver)
     line_search: str = "scan"  # scan | while: how its line search iterates (envs.mjx_solver)
+    impl: str = "jax"  # jax (MJX's own code) | warp (MuJoCo Warp's kernels, needs warp-lang)
     observation: str = "state"  # state | benchmark (Ant's 113-dimensional layout)
 
 

@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from envs.core import select_state
 from uaicrl_jax import lagrangian, running_stats
 from uaicrl_jax.gae import gae
 from uaicrl_jax.networks import MLP, GaussianPolicy, gaussian_entropy, gaussian_log_prob
@@ -188,9 +189,7 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         terminated = next_state.done * (1.0 - truncated)
         fresh = jax.vmap(env.reset)(jax.random.split(reset_key, config.num_envs))
         ended = next_state.done > 0.5
-        restarted = jax.tree.map(
-            lambda new, old: jnp.where(ended.reshape(ended.shape + (1,) * (old.ndim - 1)), new, old), fresh, next_state
-        )
+        restarted = jax.vmap(select_state)(ended, fresh, next_state)
         batch = Batch(env_state.obs, action, log_prob, next_state.reward, cost, terminated, truncated, next_state.obs)
         episodes = track(episodes, next_state.reward, true_cost, ended)
         unstable = next_state.info.get("unstable", jnp.zeros_like(cost))  # MuJoCo tasks: diverged physics reset

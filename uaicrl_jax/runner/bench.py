@@ -99,6 +99,7 @@ def bench_env(
     compare_brax: bool = False,
     solver_loop: str = "while",
     line_search: str = "scan",
+    impl: str = "jax",
 ) -> dict[str, Any]:
     """Throughput of `name` (and optionally Brax's MJX HalfCheetah) as a JSON-ready dict."""
     import envs
@@ -115,6 +116,8 @@ def bench_env(
         physics=physics,
         solver_loop=solver_loop,
         line_search=line_search,
+        impl=impl,
+        **({"worlds": seeds * num_envs} if impl == "warp" else {}),
     )
     low, high = env.action_low, env.action_high
     result = {
@@ -217,7 +220,7 @@ def time_brax_ppo(env, ppo, updates: int) -> dict[str, float]:
 
 def bench_train(
     name: str, method: str, num_envs: int, seeds: int, updates: int, repeats: int, noise_std: float,
-    physics: str | None, compare_brax: bool,
+    physics: str | None, compare_brax: bool, impl: str = "jax",
 ) -> dict[str, Any]:  # fmt: skip
     """Training throughput of `method` with `name`'s preset (and optionally Brax PPO) as a JSON-ready dict."""
     from uaicrl_jax.forward_config import forward_config
@@ -226,7 +229,12 @@ def bench_train(
     for label, value in (("--num-envs", num_envs), ("--seeds", seeds), ("--updates", updates), ("--repeats", repeats)):
         if value < 1:
             raise ValueError(f"{label} {value} must be at least 1")
-    pairs = [f"ppo.num_envs={num_envs}", f"seeds={','.join(str(s) for s in range(seeds))}"]
+    if compare_brax and impl != "jax":
+        raise ValueError(
+            f"--compare-brax steps Brax's PPO on MJX's JAX code, not on --impl {impl}: leave --impl at jax"
+        )
+    seed_list = ",".join(str(s) for s in range(seeds))
+    pairs = [f"ppo.num_envs={num_envs}", f"seeds={seed_list}", f"env.impl={impl}"]
     config = forward_config(name, noise_std, method, pairs + ([f"env.physics={physics}"] if physics else []))
     result = {
         "env": name,

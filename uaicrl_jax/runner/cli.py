@@ -105,6 +105,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=envs.LINE_SEARCHES,
         help="how its line search iterates: scan (MJX's) or while (same numbers)",
     )
+    bench_env.add_argument(
+        "--impl",
+        default="jax",
+        choices=envs.IMPLS,
+        help="MJX's implementation: jax (its own code) or warp (MuJoCo Warp's kernels; needs warp-lang)",
+    )
     bench_env.add_argument("--json", help="write the result here (default: print it)")
     bench_train = bench.add_parser("train", help="PPO-Lag / DLPO training throughput, Brax PPO beside it")
     bench_train.add_argument("--env", required=True, help="a MuJoCo task, e.g. blocked-halfcheetah")
@@ -116,6 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_train.add_argument("--noise", type=float, default=0.1, help="transition noise sigma (default: 0.1)")
     bench_train.add_argument("--physics", choices=("faithful", "fast"), help="physics mode (default: the task's)")
     bench_train.add_argument("--compare-brax", action="store_true", help="also time Brax's PPO on the same env")
+    bench_train.add_argument("--impl", default="jax", choices=envs.IMPLS, help="MJX's implementation (jax)")
     bench_train.add_argument("--json", help="write the result here (default: print it)")
     bench_icrl = bench.add_parser("icrl", help="time of each phase of an ICRL iteration on a continuous task")
     bench_icrl.add_argument("--env", required=True, help="a continuous task, e.g. blocked-halfcheetah")
@@ -144,13 +151,13 @@ def run_bench(args: argparse.Namespace) -> None:
     if args.target == "train":
         result = bench.bench_train(
             args.env, args.method, args.num_envs, args.seeds, args.updates, args.repeats, args.noise,
-            args.physics, args.compare_brax,
+            args.physics, args.compare_brax, args.impl,
         )  # fmt: skip
         bench.print_train_result(result, args.json)
         return
     result = bench.bench_env(
         args.env, args.num_envs, args.seeds, args.steps, args.repeats, args.physics, args.noise,
-        args.noise_mode, args.compare_brax, args.solver_loop, args.line_search,
+        args.noise_mode, args.compare_brax, args.solver_loop, args.line_search, args.impl,
     )  # fmt: skip
     bench.print_env_result(result, args.json)
 

@@ -43,6 +43,7 @@ def env_options(e) -> dict:
             observation=e.observation,
             solver_loop=e.solver_loop,
             line_search=e.line_search,
+            impl=e.impl,
         )
     if e.name == "point-wall":
         return {}
@@ -51,10 +52,23 @@ def env_options(e) -> dict:
     )
 
 
+def stepped_together(config) -> int:
+    """The most envs that one step call of a run carries, all seeds together (forward or ICRL
+    config): what MuJoCo Warp's contact buffer, shared by a batch, is sized for."""
+    loop, ftg = config.loop, getattr(config, "ftg", None)
+    generated = 2 * ftg.generated if ftg else 0  # both flows' episodes step together
+    return len(config.seeds) * max(
+        config.ppo.num_envs, loop.eval_episodes, getattr(loop, "nominal_episodes", 0), generated
+    )
+
+
 def make_env(config):
     """The env of a run config (Gridworld or forward), bad options as a ConfigError."""
+    options = env_options(config.env)
+    if options.get("impl") == "warp":
+        options["worlds"] = stepped_together(config)
     try:
-        return envs.make(config.env.name, **env_options(config.env))
+        return envs.make(config.env.name, **options)
     except ValueError as error:
         raise ConfigError(str(error)) from None
 
