@@ -35,7 +35,7 @@ outside the block.
 from __future__ import annotations
 
 import contextlib
-from typing import Iterator
+from typing import Any, Iterator
 
 import jax
 import jax.numpy as jnp
@@ -95,16 +95,24 @@ def _line_search_by_while(cond_fun, body_fun, init_val, max_iter):
 
 
 @contextlib.contextmanager
+def replaced(name: str, value: Any) -> Iterator[None]:
+    """`mjx._src.solver.<name>` is `value` inside this block (MJX looks it up there when traced)."""
+    original = getattr(mjx_solver, name)
+    setattr(mjx_solver, name, value)
+    try:
+        yield
+    finally:
+        setattr(mjx_solver, name, original)
+
+
+@contextlib.contextmanager
 def solver_loop(name: str, line_search: str = "scan") -> Iterator[None]:
     """Trace MJX steps inside this block with the solver loop `name` (`envs.SOLVER_LOOPS`) and the
     line search `line_search` (`envs.LINE_SEARCHES`), both checked where the task is made
     (`envs.mujoco_tasks.make_mujoco_task`)."""
-    original_solve, original_line_search = mjx_solver.solve, mjx_solver._while_loop_scan
-    if name != "while":
-        mjx_solver.solve = lambda m, d: solve_by_scan(m, d, unroll=name == "unrolled")
-    if line_search == "while":
-        mjx_solver._while_loop_scan = _line_search_by_while
-    try:
+    with contextlib.ExitStack() as stack:
+        if name != "while":
+            stack.enter_context(replaced("solve", lambda m, d: solve_by_scan(m, d, unroll=name == "unrolled")))
+        if line_search == "while":
+            stack.enter_context(replaced("_while_loop_scan", _line_search_by_while))
         yield
-    finally:
-        mjx_solver.solve, mjx_solver._while_loop_scan = original_solve, original_line_search

@@ -22,8 +22,9 @@
 # With PROBE=0, `start` skips the five probes (their compiles alone took 143 s on an H100) and runs
 # SOLVER_LOOP (default scan, which the probe of 2026-12-16 chose there: docs/benchmarks.md) with
 # XLA's defaults.
+# With IMPL=warp the grid steps MuJoCo Warp's kernels (env.impl; warp-lang must be importable).
 # SIGTERM to a method's process (`pkill -TERM -f "experiments[.]mujoco_grid run"`) stops it after its chunk in flight, evaluated.
-# usage: [EXPERTS="TASK ..." [CARRIED=FILE]] [REMAKE_EXPERT=1] [MAX_SECONDS=S] [PROBE=0 [SOLVER_LOOP=L]] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
+# usage: [EXPERTS="TASK ..." [CARRIED=FILE]] [REMAKE_EXPERT=1] [MAX_SECONDS=S] [PROBE=0 [SOLVER_LOOP=L]] [IMPL=I] experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]
 set -u
 mode=${1:?usage: experiments/hc_grid_gpu.sh start|wait OUT_DIR SECONDS [METHOD ...]}
 out=${2:?OUT_DIR}
@@ -68,7 +69,7 @@ cd $PWD
 grid() {  # XLA_FLAGS SOLVER_LOOP METHOD: the HalfCheetah cell of METHOD (resumed if it has a checkpoint)
   XLA_FLAGS="\$1" python3 -m experiments.mujoco_grid run --experts $work/experts --out $work/grid \
     --tasks blocked-halfcheetah --noises 0.1 --methods \$3 --set loop.max_seconds=${MAX_SECONDS:-0} \
-    --set env.solver_loop=\$2
+    --set env.solver_loop=\$2 --set env.impl=${IMPL:-jax}
 }
 for task in $expert_tasks; do
   start=\$(date +%s)

@@ -17,6 +17,7 @@ import numpy as np
 from mujoco.mjx._src import solver as mjx_solver
 
 import envs
+from envs.mjx_solver import replaced
 
 
 def line_search_steps(name: str, physics: str, num_envs: int, steps: int, seed: int = 0) -> np.ndarray:
@@ -37,13 +38,10 @@ def line_search_steps(name: str, physics: str, num_envs: int, steps: int, seed: 
         return jax.vmap(env.step)(state, action), None
 
     reset_key, action_key = jax.random.split(jax.random.PRNGKey(seed))
-    mjx_solver._while_loop_scan = counting
-    try:
+    with replaced("_while_loop_scan", counting):
         state = jax.vmap(env.reset)(jax.random.split(reset_key, num_envs))
         rollout = jax.jit(lambda s, k: jax.lax.scan(env_step, s, jax.random.split(k, steps))[0])
         jax.block_until_ready(rollout(state, action_key))
-    finally:
-        mjx_solver._while_loop_scan = original
     return np.concatenate(counts)
 
 
