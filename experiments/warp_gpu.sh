@@ -19,10 +19,8 @@ probe() {  # TASK PHYSICS SEEDS ENVS STEPS IMPL: "<env steps/s> <ms per step> <c
   local name="$out/env_$1_$2_$3x$4_$6" left=$(( deadline - $(date +%s) - 15 ))
   [ "$left" -gt 30 ] || { echo "skipped: ${left} s left"; return; }
   [ "$left" -lt 240 ] || left=240
-  timeout "$left" uaicrl bench env --env "$1" --physics "$2" --seeds "$3" --num-envs "$4" --steps "$5" --repeats 2 \
-    --impl "$6" --solver-loop scan --json "$name.json" > "$name.log" 2>&1 &&
-    python3 -c 'import json,sys; r=json.load(open(sys.argv[1]))
-print(round(r["env_steps_per_s"]), round(1e3*r["run_s"]/r["steps"], 3), round(r["compile_s"], 1))' "$name.json"
+  env_probe "$left" "$name.json" --env "$1" --physics "$2" --seeds "$3" --num-envs "$4" --steps "$5" \
+    --impl "$6" --solver-loop scan
 }
 
 echo "task physics seeds envs steps impl: env steps/s, ms per step, compile s" | tee -a "$out/gpu.txt"

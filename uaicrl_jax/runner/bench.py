@@ -117,7 +117,7 @@ def bench_env(
         solver_loop=solver_loop,
         line_search=line_search,
         impl=impl,
-        **({"worlds": seeds * num_envs} if impl == "warp" else {}),
+        worlds=seeds * num_envs,
     )
     low, high = env.action_low, env.action_high
     result = {
