@@ -4,7 +4,7 @@
 # forward step; 4 x 512: Ant's and Walker's), then `uaicrl bench icrl` of UAICRL's HalfCheetah
 # preset with each implementation while time is left. JAX's side loops MJX's solver as the grid
 # does (solver_loop scan). Needs warp-lang importable (the wheel, or WARP_TAR=FILE: a tar.xz of the
-# installed package, unpacked into the first folder of PYTHONPATH).
+# installed package, unpacked into the first folder of PYTHONPATH; experiments/pack_warp.sh makes it).
 # usage: [WARP_TAR=FILE] experiments/warp_gpu.sh OUT_DIR [SECONDS_IN_ALL]
 set -u
 out=${1:?usage: experiments/warp_gpu.sh OUT_DIR [SECONDS_IN_ALL]}
