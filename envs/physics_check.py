@@ -86,6 +86,8 @@ def compare_with_mujoco(env, steps: int, seed: int = 0) -> dict:
     }
 
 
+# The published demonstrations in the repository, one file per task.
+REFERENCE_DIR = Path(__file__).parents[1] / "tests" / "data" / "reference_experts"
 REFERENCE_FILES = {
     "blocked-halfcheetah": "blocked_halfcheetah.npz",
     "blocked-ant": "blocked_ant.npz",

@@ -10,27 +10,24 @@ mode, the median, 99th percentile and largest over states of the largest |obs ga
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 import envs
-from envs.physics_check import REFERENCE_FILES, states_at
-
-REFERENCE_DIR = Path(__file__).parents[1] / "tests" / "data" / "reference_experts"
+from envs.physics_check import REFERENCE_DIR, REFERENCE_FILES, states_at
 
 
 def one_step_gap(name: str, physics: str, count: int) -> np.ndarray:
     """(count,) largest |obs_warp - obs_jax| coordinate after one step from each recorded state."""
     record = np.load(REFERENCE_DIR / REFERENCE_FILES[name])
     observations, actions = record["observations"][:count], jnp.asarray(record["actions"][:count])
-    stepped = []
+    stepped = {}
     for impl in envs.IMPLS:
         env = envs.make(name, physics=physics, impl=impl, worlds=count)
-        stepped.append(np.asarray(jax.jit(jax.vmap(env.step))(states_at(env, observations), actions).obs))
-    return np.abs(stepped[1] - stepped[0]).max(axis=1)
+        stepped[impl] = np.asarray(jax.jit(jax.vmap(env.step))(states_at(env, observations), actions).obs)
+    return np.abs(stepped["warp"] - stepped["jax"]).max(axis=1)
 
 
 def main(argv: list[str] | None = None) -> int:

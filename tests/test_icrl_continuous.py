@@ -78,10 +78,11 @@ def reference_expert(task: str, path):
     """An expert file of `task` from its published demonstration (tests/data/reference_experts/): the
     first 200 steps, the observation cut to the env's layout (Ant's 84 zero contact-force entries go)."""
     import envs
+    from envs.physics_check import REFERENCE_DIR, REFERENCE_FILES
     from uaicrl_jax import experts
 
     env = envs.make(task)
-    with np.load(f"tests/data/reference_experts/{task.replace('-', '_')}.npz") as data:
+    with np.load(REFERENCE_DIR / REFERENCE_FILES[task]) as data:
         steps = min(200, int(data["has_next"].sum()))
         size = env.observation_size
         arrays = {

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -15,11 +14,10 @@ import numpy as np
 import pytest
 
 import envs
-from envs.physics_check import REFERENCE_FILES, states_at
+from envs.physics_check import REFERENCE_DIR, REFERENCE_FILES, states_at
 from envs.transition_noise import add_noise
 from uaicrl_jax.runner.checkpoint import Checkpoints, compact
 
-REFERENCE_DIR = Path(__file__).parent / "data" / "reference_experts"
 OBSERVATION_SIZES = {
     "blocked-halfcheetah": 18,
     "blocked-ant": 113,  # the benchmark layout: 84 zero contact forces appended
@@ -254,7 +252,8 @@ def test_the_line_search_as_a_while_loop_gives_mjx_numbers_bit_for_bit(compiled)
 def test_mujoco_warp_steps_like_mjx_and_an_overflowing_contact_buffer_resets_the_batch(compiled):
     """impl=warp (MuJoCo Warp's kernels) against MJX's JAX code from 64 states of the published
     HalfCheetah demonstration (running, many impacts), the same noise: the same physics up to the
-    solvers' rounding (measured: median 5e-6, largest 0.005, against the noise's sigma of 0.1).
+    solvers' rounding (median 5.4e-6, largest 0.0049 by `python -m experiments.warp_gap`, against
+    the noise's sigma of 0.1).
     With the contact buffer, which the batch's envs share, sized for one env, the batch overflows
     it, and the step resets the envs and says so (info unstable) rather than dropping contacts."""
     task = compiled("blocked-halfcheetah")
