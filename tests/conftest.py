@@ -2,7 +2,11 @@ import os
 
 import pytest
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+# One thread per op (two pytest workers share the two cores), and XLA's CPU backend without LLVM's
+# optimisations: the tests' time is mostly compiles (MJX steps inlined into whole programs), and on
+# the 2-core machine this took the suite from 28.2 to 21.2 minutes (session 11). Runs outside the
+# tests keep XLA's defaults.
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false --xla_backend_optimization_level=0")
 
 
 @pytest.fixture(autouse=True)

@@ -220,17 +220,20 @@ def test_bad_options_are_refused_with_one_clear_sentence(options, message):
 
 def test_the_solver_loop_as_a_scan_gives_mjx_numbers_bit_for_bit_and_unrolled_its_rounding(compiled):
     """MJX's solver stops at its tolerance or after 4 iterations (fast physics); the masked scan must
-    stop where it does, warm start included (three steps), and the unrolled scan differ in rounding only."""
+    stop where it does, warm start included (three steps), and the unrolled solver, which has no loop
+    left, differ in rounding only (none at all where XLA does not optimise, as in these tests)."""
     task = compiled("blocked-halfcheetah")
     states = jax.tree.map(lambda leaf: leaf[:256], task.replay_states())
     actions = task.actions()[:256]
-    observations = {}
+    observations, loops = {}, {}
     for loop in envs.SOLVER_LOOPS:
         step = jax.vmap(envs.make("blocked-halfcheetah", physics="fast", solver_loop=loop).step)
         three_steps = jax.jit(lambda s, step=step: jax.lax.scan(lambda s, _: (step(s, actions),) * 2, s, length=3)[1])
         observations[loop] = np.asarray(three_steps(states).obs)
+        loops[loop] = three_steps.lower(states).as_text().count("stablehlo.while")
+    assert loops["unrolled"] < loops["scan"] == loops["while"]  # the solver's loop is gone
     np.testing.assert_array_equal(observations["scan"], observations["while"])
-    assert 0 < np.abs(observations["unrolled"][0] - observations["while"][0]).max() < 1e-3
+    assert np.abs(observations["unrolled"][0] - observations["while"][0]).max() < 1e-3
 
 
 def test_the_line_search_as_a_while_loop_gives_mjx_numbers_bit_for_bit(compiled):
