@@ -20,6 +20,7 @@ FAST = ["--seeds", "1", "--iterations", "1", "--set", "loop.eval_episodes=5", "-
         (["train", "--set", "solver.nope=1"], "there is no field 'nope' in solver"),
         (["train", "--set", "solver.gamma=high"], "solver.gamma='high' is not a valid float"),
         (["train", "--env", "maze"], "unknown environment 'maze'"),
+        (["train", "--set", "env.time_limit=20"], "env.time_limit=20 applies to the MuJoCo tasks only"),
         (["train", "--resume"], "--resume needs --out"),
     ],
 )

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uaicrl_jax.constraints import ConstraintBatch, ICRLConstraint
-from uaicrl_jax.constraints.base import scale_learning_rate
+from uaicrl_jax.constraints.base import join, scale_learning_rate
 
 
 def batch_of(states, num_states=6, length=4):
@@ -17,6 +17,17 @@ def batch_of(states, num_states=6, length=4):
         obs[i, np.arange(len(trajectory)), trajectory] = 1.0
         mask[i, : len(trajectory)] = 1.0
     return ConstraintBatch(jnp.asarray(obs), jnp.zeros((len(states), length, 2)), jnp.asarray(mask))
+
+
+def test_join_pads_the_shorter_trajectories_with_masked_steps():
+    short, long = batch_of([[0, 1], [2]], length=3), batch_of([[3, 4, 5, 0, 1]], length=5)
+    joined = join(short, long)
+    assert joined.obs.shape == (3, 5, 6) and joined.action.shape == (3, 5, 2)
+    np.testing.assert_array_equal(joined.mask, [[1, 1, 0, 0, 0], [1, 0, 0, 0, 0], [1, 1, 1, 1, 1]])
+    np.testing.assert_array_equal(joined.obs[:2, :3], short.obs)
+    np.testing.assert_array_equal(joined.obs[2], long.obs[0])
+    assert not np.any(joined.obs[:2, 3:])
+    np.testing.assert_array_equal(join(long, short).mask, np.asarray(joined.mask)[[2, 0, 1]])
 
 
 def test_icrl_separates_states_only_the_nominal_policy_visits():

@@ -109,6 +109,7 @@ def test_the_expert_seed_is_the_one_with_fewest_violations_then_most_feasible_re
     [
         (["--env", "point-wall", "--method", "bogus"], "method 'bogus' is not one of bc2l, dlpo, gacl, icrl, pi,"),
         (["--env", "blocked-ant", "--noise", "-0.1"], "noise -0.1 is negative"),
+        (["--env", "blocked-ant", "--set", "env.time_limit=0"], "env.time_limit=0 must be a positive number of steps"),
         (["--env", "point-wall", "--method", "dlpo", "--risk", "cvar", "--risk-level", "0"], "risk level 0.0"),
         (["--env", "point-wall", "--set", "ppo.minibatches=3"], "is not divisible by minibatches=3"),
         (["--env", "gridworld", "--physics", "fast"], "--physics and --noise-mode are for the MuJoCo tasks"),

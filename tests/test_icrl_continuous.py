@@ -98,13 +98,16 @@ def reference_expert(task: str, path):
 @pytest.mark.parametrize("task", list(ICRL_LOOP))
 def test_uaicrl_runs_on_each_mujoco_task(task, tmp_path):
     """UAICRL, the method that uses every part (DLPO, MC-dropout constraint, continuous FTG), for two
-    iterations of a tiny layout on each of the five tasks, from the task's published demonstration."""
+    iterations of a tiny layout on each of the five tasks, from the task's published demonstration.
+    Episodes are cut at 40 steps (`env.time_limit`): the CPU steps the sampled, generated and
+    evaluation episodes one env at a time, so their length is most of the run's time after compiling."""
     expert = reference_expert(task, tmp_path / "expert.npz")
     out = tmp_path / "run"
     tiny = ["--set", "loop.forward_updates=1", "--set", "loop.nominal_episodes=1", "--set", "loop.eval_episodes=1",
             "--set", "expert.episodes=1", "--set", "ftg.generated=1", "--set", "ftg.hidden=16,16",
             "--set", "ftg.expert_steps=3", "--set", "ftg.nominal_steps=2", "--set", "ftg.sampled_actions=4",
-            "--set", "ftg.candidates=8", "--set", "loop.iterations_per_call=2"]  # fmt: skip
+            "--set", "ftg.candidates=8", "--set", "loop.iterations_per_call=2",
+            "--set", "env.time_limit=40"]  # fmt: skip
     argv = ["train", "--env", task, "--method", "uaicrl", "--expert", str(expert), "--seeds", "1",
             "--iterations", "2", "--out", str(out), *TINY_PPO, *tiny]  # fmt: skip
     assert main(argv) == 0
@@ -113,7 +116,9 @@ def test_uaicrl_runs_on_each_mujoco_task(task, tmp_path):
     assert [r["iteration"] for r in rows] == ["1", "2"]
     assert all(np.isfinite(float(v)) for r in rows for v in r.values())
     assert float(rows[0]["constraint/mutual_information_nominal"]) >= 0.0
+    assert all(float(r["train/length"]) <= 40 for r in rows)
     results = json.loads((out / "results.json").read_text())
+    assert results["options"]["horizon"] == 40
     assert results["env"] == task and 0.0 <= results["summary"]["violation_rate"]["mean"] <= 1.0
 
 

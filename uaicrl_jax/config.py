@@ -37,6 +37,7 @@ class EnvConfig:
     solver_loop: str = "while"  # MuJoCo tasks: while | scan | unrolled (envs.mjx_solver)
     line_search: str = "scan"  # MuJoCo tasks: scan | while (envs.mjx_solver)
     impl: str = "jax"  # MuJoCo tasks: jax (MJX's own code) | warp (MuJoCo Warp's kernels, warp-lang)
+    time_limit: int | None = None  # MuJoCo tasks: steps per episode; None: the task's (paper C.2)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -30,6 +30,7 @@ class ForwardEnvConfig:
     solver_loop: str = "while"  # while | scan | unrolled: how MJX's solver iterates (envs.mjx_solver)
     line_search: str = "scan"  # scan | while: how its line search iterates (envs.mjx_solver)
     impl: str = "jax"  # jax (MJX's own code) | warp (MuJoCo Warp's kernels, needs warp-lang)
+    time_limit: int | None = None  # steps per episode; None: the task's (paper C.2: 1000, 500 or 100)
     observation: str = "state"  # state | benchmark (Ant's 113-dimensional layout)
 
 

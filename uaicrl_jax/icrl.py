@@ -30,7 +30,7 @@ from flax import struct
 from uaicrl_jax import metrics, policy_iteration, rollout, tabular
 from uaicrl_jax.config import FTGConfig, TrainConfig
 from uaicrl_jax.constraints import ConstraintBatch, ICRLConstraint
-from uaicrl_jax.constraints.base import scale_learning_rate
+from uaicrl_jax.constraints.base import join, scale_learning_rate
 from uaicrl_jax.constraints.bc2l import BC2LConstraint
 from uaicrl_jax.constraints.gacl import GACLDiscriminator
 from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint
@@ -147,7 +147,6 @@ class AlgorithmOne:
                 nominal_set = buffer
             if self.ftg is not None:  # D_e^G = D_e + generated expert, D_hat^G = D_hat + generated nominal
                 flows, made_expert, made_nominal, ftg_metrics = self.augment(flows, traj, expert, flow_key)
-                join = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)  # noqa: E731
                 expert_set, nominal_set = join(expert_set, made_expert), join(nominal_set, made_nominal)
                 step_metrics.update(ftg_metrics)
             constraint_params, opt_state, fit_metrics = self.constraint.fit(

@@ -27,6 +27,17 @@ class ConstraintBatch(NamedTuple):
     mask: jax.Array
 
 
+def join(first: ConstraintBatch, second: ConstraintBatch) -> ConstraintBatch:
+    """The trajectories of `first` then of `second`, (N1 + N2, T, ...) with T the longer of the two;
+    the shorter ones get masked steps at their ends (an expert's episodes may outlast the env's)."""
+    steps = max(first.mask.shape[1], second.mask.shape[1])
+
+    def padded(x: jax.Array) -> jax.Array:
+        return jnp.pad(x, [(0, 0), (0, steps - x.shape[1])] + [(0, 0)] * (x.ndim - 2))
+
+    return jax.tree.map(lambda x, y: jnp.concatenate([padded(x), padded(y)]), first, second)
+
+
 class ConstraintModel(Protocol):
     def init(self, key: jax.Array, obs_size: int, action_size: int) -> tuple[Any, Any]: ...
 

@@ -36,6 +36,8 @@ SUMMARY_METRICS = ("violation_rate", "feasible_reward", "reward", "reward_valid"
 def env_options(e) -> dict:
     """The options an env section (`EnvConfig` or `ForwardEnvConfig`) gives its task."""
     if e.name in envs.MUJOCO_TASKS:
+        if e.time_limit is not None and e.time_limit < 1:
+            raise ConfigError(f"env.time_limit={e.time_limit} must be a positive number of steps (or None)")
         return dict(
             noise_std=e.noise_std,
             noise_mode=e.noise_mode,
@@ -44,7 +46,10 @@ def env_options(e) -> dict:
             solver_loop=e.solver_loop,
             line_search=e.line_search,
             impl=e.impl,
+            horizon=e.time_limit,
         )
+    if e.time_limit is not None:
+        raise ConfigError(f"env.time_limit={e.time_limit} applies to the MuJoCo tasks only, not {e.name!r}")
     if e.name == "point-wall":
         return {}
     return dict(
