@@ -14,8 +14,10 @@ from uaicrl_jax.forward_config import ICRL_LOOP, icrl_assignments
 from uaicrl_jax.runner.cli import main
 
 TINY_PPO = ["--set", "ppo.num_envs=8", "--set", "ppo.rollout_steps=16", "--set", "ppo.minibatches=2"]
+# point-wall has no preset: a replay buffer of 8 nominal episodes, not the default 200 (a 200-trajectory
+# fit costs seconds per iteration on the CPU)
 TINY_LOOP = ["--set", "loop.forward_updates=2", "--set", "loop.nominal_episodes=4", "--set", "loop.eval_episodes=4",
-             "--set", "loop.iterations_per_call=1"]  # fmt: skip
+             "--set", "loop.iterations_per_call=1", "--set", "loop.nominal_buffer=8"]  # fmt: skip
 
 
 @pytest.fixture(scope="module")
