@@ -37,7 +37,7 @@ def env_options(e) -> dict:
     """The options an env section (`EnvConfig` or `ForwardEnvConfig`) gives its task."""
     if e.name in envs.MUJOCO_TASKS:
         if e.time_limit is not None and e.time_limit < 1:
-            raise ConfigError(f"env.time_limit={e.time_limit} must be a positive number of steps (or None)")
+            raise ConfigError(f"env.time_limit={e.time_limit} must be a positive number of steps")
         return dict(
             noise_std=e.noise_std,
             noise_mode=e.noise_mode,
