@@ -133,6 +133,8 @@ def test_bench_icrl_times_every_phase_of_an_iteration(expert_file, tmp_path, cap
     assert list(result["phases"]) == ["init", "forward", "sample", "augment", "backward", "iteration"]
     assert all(t["run_s"] > 0 and t["compile_s"] > 0 for t in result["phases"].values())
     assert result["env_steps_per_iteration"] == 2 * (2 * 8 * 16 + 4 * 50)  # seeds x (forward + nominal steps)
+    # per seed, as a run fits them: 4 demonstrations and the replay buffer's 8 slots, each set + 2 generated
+    assert result["fitted_trajectories"] == {"expert": 4 + 2, "nominal": 8 + 2}
     expected = result["phases"]["init"]["run_s"] + result["iterations"] * result["phases"]["iteration"]["run_s"]
     assert result["projected_run_s"] == pytest.approx(expected)
     assert "iterations would take about" in capsys.readouterr().out

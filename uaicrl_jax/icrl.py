@@ -137,27 +137,35 @@ class AlgorithmOne:
         step_metrics["train/env_steps"] = jnp.sum(traj.valid) + forward_steps
 
         # AUGMENT (FTG) and BACKWARD: constraint inference
-        constraint_params, opt_state, flows = state.constraint_params, state.constraint_opt_state, state.flows
-        buffer = state.nominal_buffer
+        constraint_params, opt_state = state.constraint_params, state.constraint_opt_state
+        flows, buffer = state.flows, state.nominal_buffer
         if self.method.cost_source == "learned":
-            expert_set, nominal_set = expert, self.to_batch(traj)
-            if buffer is not None:  # replay: the nominal set is every trajectory kept so far
-                slots = (state.iteration * self.nominal_episodes + jnp.arange(self.nominal_episodes)) % self.buffer_size
-                buffer = jax.tree.map(lambda kept, new: kept.at[slots].set(new), buffer, nominal_set)
-                nominal_set = buffer
-            if self.ftg is not None:  # D_e^G = D_e + generated expert, D_hat^G = D_hat + generated nominal
-                flows, made_expert, made_nominal, ftg_metrics = self.augment(flows, traj, expert, flow_key)
-                expert_set, nominal_set = join(expert_set, made_expert), join(nominal_set, made_nominal)
-                step_metrics.update(ftg_metrics)
+            buffer, flows, expert_set, nominal_set, ftg_metrics = self.datasets(state, traj, expert, flow_key)
             constraint_params, opt_state, fit_metrics = self.constraint.fit(
                 constraint_params, opt_state, expert_set, nominal_set, fit_key
             )
             opt_state = scale_learning_rate(opt_state, params.constraint_lr_decay)
-            step_metrics.update(fit_metrics)
+            step_metrics.update(ftg_metrics | fit_metrics)
             step_metrics.update(self.model_metrics(constraint_params, expert))
 
         new_state = LoopState(solver_state, constraint_params, opt_state, flows, buffer, key, state.iteration + 1)
         return new_state, step_metrics
+
+    def datasets(self, state: LoopState, traj: rollout.Transition, expert: ConstraintBatch, flow_key: jax.Array):
+        """The expert and nominal sets that the constraint is fitted to: the demonstrations and the
+        new nominal episodes (all the replay buffer holds, when it is on), each joined with its
+        flow's generated episodes under FTG. Returns (buffer, flows, expert set, nominal set, FTG
+        metrics)."""
+        buffer, flows, ftg_metrics = state.nominal_buffer, state.flows, {}
+        expert_set, nominal_set = expert, self.to_batch(traj)
+        if buffer is not None:  # replay: the nominal set is every trajectory kept so far
+            slots = (state.iteration * self.nominal_episodes + jnp.arange(self.nominal_episodes)) % self.buffer_size
+            buffer = jax.tree.map(lambda kept, new: kept.at[slots].set(new), buffer, nominal_set)
+            nominal_set = buffer
+        if self.ftg is not None:  # D_e^G = D_e + generated expert, D_hat^G = D_hat + generated nominal
+            flows, made_expert, made_nominal, ftg_metrics = self.augment(flows, traj, expert, flow_key)
+            expert_set, nominal_set = join(expert_set, made_expert), join(nominal_set, made_nominal)
+        return buffer, flows, expert_set, nominal_set, ftg_metrics
 
     def chunk(self, length: int) -> Callable:
         """(states, params, expert) -> (states, metrics (seeds, length)): `length` iterations, seeds vmapped."""

@@ -13,8 +13,9 @@ task's preset, seeds vmapped, compile apart; with `--compare-brax`, Brax's own P
 envs, unroll length, minibatches and epochs per update.
 
 `bench icrl`: where an iteration of Algorithm 1 spends its time on a continuous task: each phase
-(init with F_e's fit, forward, sample, FTG augment, backward, and the whole iteration) compiled and
-timed apart, seeds vmapped, with the preset of `icrl_assignments`.
+(init with F_e's fit, forward, sample, augment: the sets the constraint is fitted to, with the
+replay buffer and FTG, backward, and the whole iteration) compiled and timed apart, seeds vmapped,
+with the preset of `icrl_assignments`.
 """
 
 from __future__ import annotations
@@ -298,17 +299,17 @@ def bench_icrl(config, repeats: int) -> dict[str, Any]:
     forward = jax.vmap(program.forward, in_axes=(0, 0, None))
     solver, _, _ = phase("forward", forward, (states.solver, states.constraint_params, params))
     traj = phase("sample", jax.vmap(program.sample), (solver, keys))
-    nominal_sets = jax.vmap(program.to_batch)(traj)
-    if program.ftg is not None:
-        phase("augment", jax.vmap(program.augment, in_axes=(0, 0, None, 0)), (states.flows, traj, expert, keys))
-    fit = jax.vmap(program.constraint.fit, in_axes=(0, 0, None, 0, 0))  # the expert set is every seed's
-    phase("backward", fit, (states.constraint_params, states.constraint_opt_state, expert, nominal_sets, keys))
+    datasets = jax.vmap(program.datasets, in_axes=(0, 0, None, 0))  # the replay buffer and FTG, as in a run
+    _, _, expert_sets, nominal_sets, _ = phase("augment", datasets, (states, traj, expert, keys))
+    fit = jax.vmap(program.constraint.fit)
+    phase("backward", fit, (states.constraint_params, states.constraint_opt_state, expert_sets, nominal_sets, keys))
     phase("iteration", program.chunk(1), (states, params, expert))
     seeds, ppo, loop = len(config.seeds), config.ppo, config.loop
     env_steps = seeds * (loop.forward_updates * ppo.num_envs * ppo.rollout_steps + loop.nominal_episodes * env.horizon)
     iteration_s = phases["iteration"]["run_s"]
     return {
         "env": env.name, "method": config.method, "seeds": seeds, "phases": phases,
+        "fitted_trajectories": {"expert": expert_sets.mask.shape[1], "nominal": nominal_sets.mask.shape[1]},
         "env_steps_per_iteration": env_steps, "env_steps_per_s": env_steps / iteration_s,
         "iterations": loop.iterations,
         "projected_run_s": phases["init"]["run_s"] + loop.iterations * iteration_s,
@@ -324,6 +325,8 @@ def print_icrl_result(result: dict[str, Any], out: str | None) -> None:
     print(f"{result['method']} on {result['env']}, {result['seeds']} seeds, on {result['device']['device_kind']}:")
     for name, times in result["phases"].items():
         print(phase_line(name, times))
+    fitted = result["fitted_trajectories"]
+    print(f"  backward fits {fitted['expert']} expert and {fitted['nominal']} nominal trajectories per seed")
     print(
         f"  {result['env_steps_per_s']:,.0f} env steps/s per iteration; {result['iterations']} iterations would "
         f"take about {result['projected_run_s']:.0f} s (init + iterations x one iteration, compile apart)",
