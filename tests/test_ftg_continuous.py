@@ -14,6 +14,8 @@ from experiments.flow_preference import ENV, TOY_FTG, push_right_data
 from uaicrl_jax.constraints import ConstraintBatch
 from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint
 
+pytestmark = pytest.mark.xdist_group("fitted-flow")  # one worker builds `fitted` once
+
 
 @pytest.fixture(scope="module")
 def fitted():

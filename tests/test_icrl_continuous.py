@@ -38,6 +38,10 @@ TINY_FTG = ["--set", "ftg.hidden=16,16", "--set", "ftg.sampled_actions=4", "--se
             "--set", "ftg.generated=2", "--set", "ftg.expert_steps=5", "--set", "ftg.nominal_steps=2"]  # fmt: skip
 
 
+POINT_WALL_EXPERT = pytest.mark.xdist_group("point-wall-expert")  # the tests of `expert_file`, on one worker
+
+
+@POINT_WALL_EXPERT
 @pytest.mark.parametrize("method", ["icrl", "bc2l", "gacl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda", "pi-lag"])
 def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp_path):
     out = tmp_path / method
@@ -124,6 +128,7 @@ def test_uaicrl_runs_on_each_mujoco_task(task, tmp_path):
     assert results["env"] == task and 0.0 <= results["summary"]["violation_rate"]["mean"] <= 1.0
 
 
+@POINT_WALL_EXPERT
 def test_bench_icrl_times_every_phase_of_an_iteration(expert_file, tmp_path, capsys):
     out = tmp_path / "bench.json"
     argv = ["bench", "icrl", "--env", "point-wall", "--expert", str(expert_file), "--seeds", "2", "--repeats", "1",

@@ -13,6 +13,9 @@ TINY = ["ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.minibatches=2", "loop.for
         "loop.iterations_per_call=1"]  # fmt: skip
 
 
+pytestmark = pytest.mark.xdist_group("grid-expert")  # one worker builds `experts` once
+
+
 @pytest.fixture(scope="module")
 def experts(tmp_path_factory):
     """A folder with point-wall's expert file, from a tiny PPO-Lag run."""

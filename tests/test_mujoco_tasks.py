@@ -18,6 +18,8 @@ from envs.physics_check import REFERENCE_DIR, REFERENCE_FILES, states_at
 from envs.transition_noise import add_noise
 from uaicrl_jax.runner.checkpoint import Checkpoints, compact
 
+pytestmark = pytest.mark.xdist_group("mjx-task-steps")  # one worker compiles each task's step once
+
 OBSERVATION_SIZES = {
     "blocked-halfcheetah": 18,
     "blocked-ant": 113,  # the benchmark layout: 84 zero contact forces appended

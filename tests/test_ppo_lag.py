@@ -50,6 +50,7 @@ def unconstrained():
     return train_and_evaluate(SOLVERS["ppo"])
 
 
+@pytest.mark.xdist_group("unconstrained-ppo")  # one worker trains the fixture's PPO
 @pytest.mark.parametrize("name", ["ppo-lag", "dlpo"])
 def test_lagrangian_solvers_respect_the_wall_that_unconstrained_ppo_hits(unconstrained, name):
     ppo_violation, ppo_returns, _ = unconstrained
