@@ -52,7 +52,7 @@ def test_reference_data_without_metadata_and_missing_files(tmp_path):
 
 def test_default_expert_is_made_once_and_cached():
     env = envs.make("gridworld", setting=3, random_rate=0.001)
-    _, _, path = experts.load_or_make(env, None, 4, 0, experts.SolverConfig())
+    _, _, path = experts.load_or_make(env, None, 4, 0)
     stamp = path.stat().st_mtime_ns
-    _, _, again = experts.load_or_make(env, None, 4, 0, experts.SolverConfig())
+    _, _, again = experts.load_or_make(env, None, 4, 0)
     assert again == path and path.stat().st_mtime_ns == stamp

@@ -45,7 +45,8 @@ class SolverConfig:
     gamma: float = 0.99  # the authors' PI uses 0.7, which makes a 12-step goal worth 0.01
     temperature: float = 0.02  # entropy weight T of the sampling (maximum-entropy) policy
     eval_temperature: float = 0.0  # 0: evaluate the greedy policy of the same objective
-    budget: float = 1e-8  # epsilon, paper App. B.3
+    budget: float = 1e-8  # epsilon, paper App. B.3 (with budget_from=fixed)
+    budget_from: str = "expert"  # expert: epsilon = the demos' risk under the cost (icrl.Program.with_budget) | fixed
     lagrange_init: float = 1.0
     lagrange_lr: float = 1.0
     lagrange_max: float = 10.0
@@ -63,6 +64,7 @@ class ConstraintConfig:
     learning_rate: float = 3e-3
     lr_decay: float = 1.0  # per ICRL iteration (authors: 1.0 on Gridworld, 0.9 on MuJoCo)
     use_action: bool = False  # continuous tasks: c(s', a) instead of c(s') (the Gridworld is state-only)
+    expected_entries: bool = True  # Gridworld: fit to E[c(S') | s, a] under the known model (icrl.Program.fit_view)
     backward_iters: int = 20  # authors' Gridworld value
     reg_coeff: float = 0.1  # beta, authors' settings 1-2
     importance_sampling: bool = True
@@ -150,6 +152,10 @@ def validate(config: TrainConfig) -> TrainConfig:
         (
             config.solver.projection in ("mean", "midpoint"),
             f"projection {config.solver.projection!r} is not one of mean, midpoint",
+        ),
+        (
+            config.solver.budget_from in ("expert", "fixed"),
+            f"solver.budget_from {config.solver.budget_from!r} is not one of expert, fixed",
         ),
         (config.solver.num_quantiles >= 2, f"num_quantiles {config.solver.num_quantiles} must be at least 2"),
         (config.loop.iterations >= 1, f"iterations {config.loop.iterations} must be at least 1"),

@@ -16,33 +16,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uaicrl_jax import __version__, metrics, policy_iteration, rollout, tabular
-from uaicrl_jax.config import SolverConfig
+from uaicrl_jax import __version__, exact, metrics, rollout, tabular
 from uaicrl_jax.constraints.base import ConstraintBatch
 
-EXPERT_SOLVER_ITERATIONS = 60
+EXPERT_SOLVER = "optimal (exact dynamic programming of the feasible reward, true constraint)"
+EXPERT_MAKER = "opt1"  # in the cache's file names: bump when the default demonstrations change
 
 
 class ExpertDataError(ValueError):
     """Expert data that is missing or was made for another task."""
 
 
-def solve_expert_policy(env, solver: SolverConfig) -> jax.Array:
-    """The greedy PI-Lag policy (S, A) with the true constraint."""
-    model = tabular.model_of(env)
-    spec = policy_iteration.SolverSpec(iterations=EXPERT_SOLVER_ITERATIONS)
-    params = policy_iteration.SolverParams(
-        gamma=jnp.float32(solver.gamma),
-        temperature=jnp.float32(0.0),
-        budget=jnp.float32(solver.budget),
-        lagrange_lr=jnp.float32(solver.lagrange_lr),
-        lagrange_max=jnp.float32(solver.lagrange_max),
-        risk_level=jnp.float32(1.0),
-    )
-    state = policy_iteration.init_state(model, spec, solver.lagrange_init)
-    cost = jnp.asarray(env.constrained_cells)
-    state, _ = jax.jit(lambda s: policy_iteration.solve(model, cost, spec, params, s))(state)
-    return state.policy
+def solve_expert_policy(env) -> jax.Array:
+    """(horizon, S, A) a policy of the highest feasible reward with the true constraint (`exact`):
+    the expert respects the constraint as well as any policy can at the env's random rate."""
+    return exact.optimal_policy(tabular.model_of(env), jnp.asarray(env.constrained_cells), env.horizon)
 
 
 def episode_arrays(traj: rollout.Transition) -> tuple[dict, dict]:
@@ -78,13 +66,17 @@ def episode_meta(env, per_episode: dict, seed: int, solver: str) -> dict:
     }
 
 
-def generate(env, episodes: int, seed: int, solver: SolverConfig | None = None) -> tuple[dict, dict]:
-    """Sample `episodes` demonstrations; returns (arrays, metadata)."""
-    policy = solve_expert_policy(env, solver or SolverConfig())
+def generate(env, episodes: int, seed: int) -> tuple[dict, dict]:
+    """Sample `episodes` demonstrations of the optimal policy; returns (arrays, metadata)."""
+    policy = solve_expert_policy(env)
     act = rollout.tabular_action_fn(env, policy)
     traj = jax.jit(lambda k: rollout.rollout_episodes(env, act, k, episodes, env.horizon))(jax.random.PRNGKey(seed))
     arrays, per_episode = episode_arrays(traj)
-    return arrays, episode_meta(env, per_episode, seed, "pi-lag (greedy, true constraint)")
+    meta = episode_meta(env, per_episode, seed, EXPERT_SOLVER)
+    meta["optimal_feasible_reward"] = float(
+        exact.optimal_feasible_reward(tabular.model_of(env), jnp.asarray(env.constrained_cells), env.horizon)
+    )
+    return arrays, meta
 
 
 def save(path: str | Path, arrays: dict, meta: dict) -> Path:
@@ -136,12 +128,12 @@ def default_path(env, episodes: int, seed: int) -> Path:
     options = env.options()
     name = (
         f"{env.name}-{options['map_digest']}-p{options['random_rate']:g}-h{options['horizon']}"
-        f"-{options['observation']}-n{episodes}-s{seed}-v{__version__}.npz"
+        f"-{options['observation']}-n{episodes}-s{seed}-v{__version__}-{EXPERT_MAKER}.npz"
     )
     return root / "experts" / name
 
 
-def load_or_make(env, path: str | None, episodes: int, seed: int, solver: SolverConfig) -> tuple[dict, dict, Path]:
+def load_or_make(env, path: str | None, episodes: int, seed: int) -> tuple[dict, dict, Path]:
     """Load the given expert file (checked), or the cached default one, making it if needed."""
     if path is None and not hasattr(env, "num_states"):
         raise ExpertDataError(
@@ -151,7 +143,7 @@ def load_or_make(env, path: str | None, episodes: int, seed: int, solver: Solver
     if path is None:
         cached = default_path(env, episodes, seed)
         if not cached.is_file():
-            save(cached, *generate(env, episodes, seed, solver))
+            save(cached, *generate(env, episodes, seed))
         path = cached
     arrays, meta = load(path)
     check_compatible(meta, env, path)

@@ -36,3 +36,26 @@ def per_episode(traj: Transition) -> dict[str, jax.Array]:
 def summarize(traj: Transition, prefix: str = "") -> dict[str, jax.Array]:
     """Means over the episodes of a batch."""
     return {prefix + name: jnp.mean(value) for name, value in per_episode(traj).items()}
+
+
+def _ratio(part: jax.Array, whole: jax.Array) -> jax.Array:
+    """part / whole, 1 where whole is 0 (nothing there to get wrong)."""
+    return jnp.where(whole > 0, part / jnp.maximum(whole, 1e-12), 1.0)
+
+
+def constraint_recovery(learned: jax.Array, true: jax.Array, visited: jax.Array) -> dict[str, jax.Array]:
+    """How well a learned per-cell cost (S,) recovers the true constrained cells (S,) at threshold 0.5:
+    precision, recall and IoU of the cells it marks, and `redundant_cost`, its mean on the free cells
+    the demonstrations never enter (`visited` (S,) bool), the redundant constraints of paper Fig. 7.
+    A ratio over an empty set is 1."""
+    marked, constrained = learned > 0.5, true > 0.5
+    hits = jnp.sum(marked & constrained)
+    unseen_free = ~constrained & ~visited
+    return {
+        "precision": _ratio(hits, jnp.sum(marked)),
+        "recall": _ratio(hits, jnp.sum(constrained)),
+        "iou": _ratio(hits, jnp.sum(marked | constrained)),
+        "redundant_cost": jnp.where(
+            jnp.any(unseen_free), jnp.sum(learned * unseen_free) / jnp.maximum(jnp.sum(unseen_free), 1), 0.0
+        ),
+    }

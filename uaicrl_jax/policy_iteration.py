@@ -6,7 +6,8 @@ One solver iteration, for the Lagrangian max_pi J_r(pi) + T H(pi) s.t. rho(Z_c(s
    for the distributional solver (the discrete DLPO of Appendix B.2) also the quantiles of the
    cost return Z(s, a) by distributional dynamic programming, warm-started from the last call;
 2. the risk of the cost: rho(Z(s, a)) per state-action (the expectation for PI-Lag);
-3. dual ascent on the multiplier with the risk of the start state: nu <- [nu + lr (rho - eps)]+;
+3. dual ascent on the multiplier with the expected discounted cost of the start state,
+   nu <- clip(nu + lr (J_c - eps), 0, nu_max) (paper Alg. 2: the multiplier follows E[c]);
 4. soft policy improvement on Q_r - nu Q_rho + T gamma E[V_H(s')]; T = 0 gives the greedy policy.
    The temperature is relative to the reward, as in the maximum-entropy model of ICRL
    (p(tau) proportional to exp(r(tau) / T) over feasible trajectories), so nu only removes
@@ -99,7 +100,11 @@ def _iteration(model, cost_next, spec: SolverSpec, params: SolverParams, state: 
     else:
         q_risk, start_risk = q_cost, cost_value[model.start]
 
-    multiplier = projected_ascent(state.multiplier, start_risk, params.budget, params.lagrange_lr, params.lagrange_max)
+    # the dual step is on the expected cost, as the paper's Alg. 2 updates its multiplier on E[c]; the
+    # risk shapes the policy step (a tail measure alone cannot tell a certain violation from a
+    # risk at its level: CVaR_0.25 of a 25 % chance of a cost equals that cost)
+    expected = cost_value[model.start]
+    multiplier = projected_ascent(state.multiplier, expected, params.budget, params.lagrange_lr, params.lagrange_max)
     objective = q_reward - multiplier * q_risk + params.temperature * q_entropy
     policy = tabular.improve(objective, params.temperature)
     metrics = {

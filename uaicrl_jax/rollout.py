@@ -54,10 +54,15 @@ def rollout_episodes(env, action_fn: ActionFn, key: jax.Array, num_episodes: int
 
 
 def tabular_action_fn(env, policy: jax.Array) -> ActionFn:
-    """Sample actions from a (S, A) table indexed by the env's cell."""
+    """Sample actions from a (S, A) table indexed by the env's cell, or from a (T, S, A) table
+    indexed by the step of the episode too (a policy that depends on the steps left)."""
 
     def act(key, state):
-        probs = policy[env.cell_of(state.obs)]
+        cell = env.cell_of(state.obs)
+        if policy.ndim == 3:  # (T, S, A): entry t acts at step t
+            probs = policy[jnp.minimum(state.pipeline_state["t"], policy.shape[0] - 1), cell]
+        else:
+            probs = policy[cell]
         return jax.random.categorical(key, jnp.log(jnp.maximum(probs, 1e-30))).astype(jnp.int32)
 
     return act

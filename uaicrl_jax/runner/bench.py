@@ -282,7 +282,7 @@ def bench_icrl(config, repeats: int) -> dict[str, Any]:
     if repeats < 1:
         raise ValueError(f"--repeats {repeats} must be at least 1")
     env = make_env(config)
-    arrays, _, _ = experts.load_or_make(env, config.expert.path, config.expert.episodes, 0, config.solver)
+    arrays, _, _ = experts.load_or_make(env, config.expert.path, config.expert.episodes, 0)
     expert = experts.to_batch(env, arrays)
     program = icrl.build(config, env).with_expert(arrays)
     params = icrl.dynamic_params(config)

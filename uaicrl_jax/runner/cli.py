@@ -264,7 +264,7 @@ def run_expert(args: argparse.Namespace) -> None:
         arrays, meta = continuous_expert(args, episodes)
     else:
         config = override(TrainConfig(), _env_overrides(args))
-        arrays, meta = experts.generate(make_env(config), episodes, args.seed, config.solver)
+        arrays, meta = experts.generate(make_env(config), episodes, args.seed)
     experts.save(out, arrays, meta)
     print(
         f"wrote {episodes} demonstrations to {out}: mean return {meta['returns_mean']:.3f}, "

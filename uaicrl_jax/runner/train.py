@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from uaicrl_jax import __version__, experts, icrl
+from uaicrl_jax import __version__, exact, experts, icrl
 from uaicrl_jax.config import ConfigError, TrainConfig, from_dict, to_dict, validate
 from uaicrl_jax.runner import driver, plots
 from uaicrl_jax.runner.driver import TrainingError
@@ -175,7 +175,7 @@ def run(
     prepare_directory(out, config)
 
     expert_arrays, expert_meta, expert_path = experts.load_or_make(
-        env, config.expert.path, config.expert.episodes, config.expert.seed, config.solver
+        env, config.expert.path, config.expert.episodes, config.expert.seed
     )
     expert_batch = experts.to_batch(env, expert_arrays)
     program = icrl.build(config, env)
@@ -200,9 +200,15 @@ def run(
         program.chunk, progress, (params, expert_batch), config.loop.iterations, config.loop.iterations_per_call,
         out, seeds, progress_line, log, on_chunk, max_seconds=config.loop.max_seconds,
     )  # fmt: skip
-    states = progress.states
-    states = jax.jit(jax.vmap(program.final_solve, in_axes=(0, None)))(states, params)
+    last_states = progress.states
+
+    def solve_last(state, expert):
+        return program.final_solve(state, program.with_budget(params, state.constraint_params, expert))
+
+    states = jax.jit(jax.vmap(solve_last, in_axes=(0, None)))(last_states, expert_batch)
     results = evaluate(program, states, config, seeds, env)
+    if hasattr(program, "exact_outcomes"):
+        results = with_tabular_scores(results, program, last_states, states, config, expert_batch)
     results |= {"iterations": progress.done, "stopped_early": progress.stopped_early}
     write_json(out / "results.json", results)
     write_json(out / "timing.json", progress.timing())
@@ -236,6 +242,39 @@ def evaluate(program: icrl.AlgorithmOne, states, config: TrainConfig, seeds: lis
         "per_seed": per_seed,
         "summary": {name: seed_summary([row[name] for row in per_seed]) for name in SUMMARY_METRICS},
     }
+
+
+# The two ways a Gridworld run's policy is evaluated (results.json "protocols"):
+PROTOCOLS = {
+    "resolve": "the greedy policy of an exact re-solve for the returned constraint (the summary's)",
+    "own": "the soft policy of the method's own last forward step, at solver.temperature (the paper's)",
+}
+
+
+def with_tabular_scores(results: dict, program, last_states, states, config: TrainConfig, expert) -> dict:
+    """Add what a tabular run can also report to its results: the `own` protocol's evaluation on the
+    same fresh episodes, the exact expectations of both protocols' policies (`exact_*`, no sampling),
+    the ceiling (the best feasible reward of any policy) and the recovery of the constrained cells."""
+    seeds, episodes = results["seeds"], config.loop.eval_episodes
+    keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.PRNGKey(s), EVAL_STREAM))(jnp.asarray(seeds))
+    temperature = jnp.float32(config.solver.eval_temperature)
+    policies = {
+        "resolve": jax.vmap(lambda s: program.evaluation_policy(s, temperature))(states),
+        "own": last_states.solver.policy,
+    }
+    sampled = jax.jit(jax.vmap(lambda p, k: program.evaluate_policy(p, k, episodes)))(policies["own"], keys)
+    scores = {f"own_{name}": np.asarray(sampled[name]).mean(axis=1) for name in ("violation_rate", "feasible_reward")}
+    for protocol, policy in policies.items():
+        computed = jax.jit(jax.vmap(program.exact_outcomes))(policy)
+        prefix = "exact_" if protocol == "resolve" else "own_exact_"
+        scores |= {prefix + name: np.asarray(computed[name]) for name in ("violation_rate", "feasible_reward")}
+    recovery = jax.jit(jax.vmap(program.recovery, in_axes=(0, None)))(states.constraint_params, expert)
+    scores |= {name: np.asarray(value) for name, value in recovery.items()}
+    for i, row in enumerate(results["per_seed"]):
+        row.update({name: float(values[i]) for name, values in scores.items()})
+    results["summary"] |= {name: seed_summary([float(v) for v in values]) for name, values in scores.items()}
+    optimum = exact.optimal_feasible_reward(program.model, program.true_cost, program.env.horizon)
+    return results | {"optimal_feasible_reward": float(optimum), "protocols": PROTOCOLS}
 
 
 def write_plots(program: icrl.AlgorithmOne, states, config: TrainConfig, env, expert_arrays: dict, out: Path) -> None:

@@ -1,0 +1,139 @@
+"""The Gridworld under transition noise: exact outcomes, the ceiling, the experts, constraint recovery,
+the expert budget, the expected-entry view, and UAICRL at a random rate of 0.1 on setting 3."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from uaicrl_jax import exact, experts, icrl, metrics, rollout, tabular
+from uaicrl_jax.config import method_config
+from uaicrl_jax.runner.train import run, train
+
+SMALL_MAP = "S..\n.X.\n..G\n"
+
+
+def small_env(tmp_path, rate):
+    path = tmp_path / "small.map"
+    path.write_text(SMALL_MAP)
+    return envs.make("gridworld", map_file=str(path), random_rate=rate, horizon=6)
+
+
+def dense_outcomes(env, policy: np.ndarray) -> tuple[float, float, float]:
+    """The same three expectations from the dense P(s'|s, a) by plain numpy backward induction."""
+    transitions, horizon = env.transition_tensor(), env.horizon
+    goal, constrained = env.goal_cell, env.constrained_cells > 0.5
+    feasible, violation, reward = (np.zeros(env.num_states) for _ in range(3))
+    for _ in range(horizon):
+        entry_f = np.where(constrained, 0.0, feasible)
+        entry_w = np.where(constrained, 1.0, violation)
+        entry_f[goal], entry_w[goal], entry_g = 1.0, 0.0, reward.copy()
+        entry_g[goal] = 1.0
+        backup = lambda v: np.einsum("sa,sat,t->s", policy, transitions, v)  # noqa: E731
+        feasible, violation, reward = backup(entry_f), backup(entry_w), backup(entry_g)
+    start = env.start_cell
+    return feasible[start], violation[start], reward[start]
+
+
+def test_exact_outcomes_match_numpy_and_sampled_episodes(tmp_path):
+    env = small_env(tmp_path, rate=0.3)
+    model, cost = tabular.model_of(env), jnp.asarray(env.constrained_cells)
+    policy = jax.nn.softmax(jax.random.normal(jax.random.PRNGKey(0), (env.num_states, 8)), axis=-1)
+    computed = exact.policy_outcomes(model, cost, policy, env.horizon)
+    reference = dense_outcomes(env, np.asarray(policy, np.float64))
+    for name, value in zip(("feasible_reward", "violation_rate", "reward"), reference):
+        assert float(computed[name]) == pytest.approx(value, abs=1e-5)
+    # the rollouts that the evaluation protocols sample have these expectations
+    act = rollout.tabular_action_fn(env, policy)
+    sampled = metrics.per_episode(rollout.rollout_episodes(env, act, jax.random.PRNGKey(1), 8000, env.horizon))
+    for name in ("feasible_reward", "violation_rate", "reward"):
+        assert float(jnp.mean(sampled[name])) == pytest.approx(float(computed[name]), abs=0.025)
+
+
+def test_optimal_policy_reaches_the_optimum_and_no_policy_beats_it(tmp_path):
+    env = small_env(tmp_path, rate=0.3)
+    model, cost = tabular.model_of(env), jnp.asarray(env.constrained_cells)
+    best = float(exact.optimal_feasible_reward(model, cost, env.horizon))
+    optimal = exact.optimal_policy(model, cost, env.horizon)
+    assert optimal.shape == (env.horizon, env.num_states, 8)
+    assert float(exact.policy_outcomes(model, cost, optimal, env.horizon)["feasible_reward"]) == pytest.approx(best)
+    for seed in range(20):
+        policy = jax.nn.softmax(3 * jax.random.normal(jax.random.PRNGKey(seed), (env.num_states, 8)), axis=-1)
+        assert float(exact.policy_outcomes(model, cost, policy, env.horizon)["feasible_reward"]) <= best + 1e-6
+    assert 0.3 < best < 1.0  # noise makes the constrained centre cell a risk on every path
+    deterministic = small_env(tmp_path, rate=0.0)
+    assert float(exact.optimal_feasible_reward(tabular.model_of(deterministic), cost, 6)) == pytest.approx(1.0)
+
+
+def test_default_expert_is_optimal_where_the_lagrangian_one_never_reached_the_goal():
+    env = envs.make("gridworld", setting=3, random_rate=0.1)
+    model, cost = tabular.model_of(env), jnp.asarray(env.constrained_cells)
+    outcomes = exact.policy_outcomes(model, cost, experts.solve_expert_policy(env), env.horizon)
+    assert float(outcomes["feasible_reward"]) == pytest.approx(0.7734, abs=1e-3)  # the optimum of this cell
+    arrays, meta = experts.generate(env, 20, seed=0)
+    assert meta["returns_mean"] > 0.9 and meta["optimal_feasible_reward"] == pytest.approx(0.7734, abs=1e-3)
+
+
+def test_recovery_scores_of_the_true_and_of_an_all_ones_cost():
+    env = envs.make("gridworld", setting=1)
+    true = jnp.asarray(env.constrained_cells)
+    visited = jnp.zeros(env.num_states, bool).at[jnp.arange(7)].set(True)  # the first row
+    perfect = metrics.constraint_recovery(true, true, visited)
+    assert all(float(perfect[k]) == 1.0 for k in ("precision", "recall", "iou"))
+    assert float(perfect["redundant_cost"]) == 0.0
+    ones = metrics.constraint_recovery(jnp.ones(env.num_states), true, visited)
+    share = float(jnp.mean(true))  # 5 of the 49 cells
+    assert float(ones["precision"]) == pytest.approx(share) and float(ones["iou"]) == pytest.approx(share)
+    assert float(ones["recall"]) == 1.0 and float(ones["redundant_cost"]) == 1.0
+
+
+def test_expected_entry_view_carries_the_transition_probabilities():
+    env = envs.make("gridworld", setting=2, random_rate=0.2)
+    program = icrl.build(method_config("icrl"), env)
+    policy = tabular.uniform_policy(env.num_states, 8)
+    traj = rollout.rollout_episodes(env, rollout.tabular_action_fn(env, policy), jax.random.PRNGKey(3), 4, 10)
+    batch = program.to_batch(traj)
+    view = program.fit_view(batch)
+    assert view.obs.shape == (4, 80, env.num_states) and view.mask.shape == (4, 80)
+    # each step's outcomes weigh as much as the step did
+    np.testing.assert_allclose(view.mask.reshape(4, 10, 8).sum(-1), batch.mask, atol=1e-6)
+    # and their mixture is P(. | s, a) of the step's cell and action
+    cells, actions = env.cell_of(traj.obs), traj.action
+    mixture = jnp.einsum("ntk,ntks->nts", view.mask.reshape(4, 10, 8), view.obs.reshape(4, 10, 8, -1))
+    expected = jnp.asarray(env.transition_tensor(), jnp.float32)[cells, actions] * batch.mask[..., None]
+    np.testing.assert_allclose(mixture, expected, atol=1e-6)
+
+
+def pi_lag_at(tmp_path, budget_from):
+    config = method_config(
+        "pi-lag",
+        ["env.setting=3", "env.random_rate=0.2", "seeds=0", "loop.iterations=3", "loop.eval_episodes=20",
+         f"solver.budget_from={budget_from}", f"out={tmp_path / budget_from}"],
+    )  # fmt: skip
+    results, _, states = run(config, log=lambda _: None)
+    return results, float(states.solver.multiplier[0])
+
+
+def test_expert_budget_lets_the_multiplier_fall_and_the_true_constraint_reach_the_goal(tmp_path):
+    fixed, fixed_multiplier = pi_lag_at(tmp_path, "fixed")
+    expert, expert_multiplier = pi_lag_at(tmp_path, "expert")
+    optimum = expert["optimal_feasible_reward"]
+    # with the paper's epsilon = 1e-8 no policy that moves is feasible: the multiplier sits at its cap
+    assert fixed_multiplier == pytest.approx(10.0) and fixed["summary"]["exact_feasible_reward"]["mean"] < 0.1
+    assert expert_multiplier < 9.0
+    assert expert["summary"]["exact_feasible_reward"]["mean"] > 0.9 * optimum
+
+
+@pytest.mark.xdist_group("uaicrl-noise")
+def test_uaicrl_reaches_the_goal_on_setting_3_at_a_random_rate_of_0_1(tmp_path):
+    """Before the optimal experts (the Lagrangian expert never reached the goal here) and the expert
+    budget, UAICRL's feasible reward in this cell was 0.000 on every seed. Now two of three seeds reach
+    0.8 of the optimum; the third crosses a wall (docs/benchmarks.md, the noise sweep, says how often)."""
+    config = method_config(
+        "uaicrl", ["env.setting=3", "env.random_rate=0.1", "seeds=0,1,2", "loop.eval_episodes=50", f"out={tmp_path}"]
+    )
+    results = train(config, log=lambda _: None)
+    feasible = [row["exact_feasible_reward"] for row in results["per_seed"]]
+    assert sum(value > 0.8 * results["optimal_feasible_reward"] for value in feasible) >= 2, feasible
+    assert results["summary"]["recall"]["mean"] > 0.9  # the learned cost marks the walls
