@@ -1,5 +1,6 @@
-"""Every method on the three Gridworld settings as the random rate p_s grows (issue: does
-uncertainty-awareness buy robustness?), beside the best feasible reward any policy can reach.
+"""Every method on the three Gridworld settings as the random rate p_s grows, beside the best
+feasible reward any policy can reach (the paper's claim: risk-neutral methods violate more as p_s
+grows, UAICRL stays near the optimum).
 
     python -m experiments.noise_sweep                  # all cells; finished cells are reused
     python -m experiments.noise_sweep --rerun          # recompute every cell
@@ -13,8 +14,6 @@ evaluation protocols. Writes noise_sweep.csv, noise_sweep.md and noise_sweep.png
 
 from __future__ import annotations
 
-import argparse
-import csv
 import time
 from pathlib import Path
 
@@ -25,7 +24,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import envs  # noqa: E402
-from experiments.table2 import METHODS, SETTINGS, run_cell  # noqa: E402
+from experiments.table2 import grid_parser, run_cell, write_csv  # noqa: E402
 from uaicrl_jax import exact, tabular  # noqa: E402
 
 RATES = (0.001, 0.01, 0.05, 0.1, 0.2)
@@ -121,21 +120,11 @@ def figure(rows: list[dict], methods, settings, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--methods", nargs="+", default=list(METHODS))
-    parser.add_argument("--settings", nargs="+", type=int, default=list(SETTINGS))
-    parser.add_argument("--rates", nargs="+", type=float, default=list(RATES))
-    parser.add_argument("--out", default="experiments/results")
-    parser.add_argument("--rerun", action="store_true", help="recompute cells that have results")
-    args = parser.parse_args(argv)
+    args = grid_parser(__doc__, RATES).parse_args(argv)
     out, start = Path(args.out), time.perf_counter()
     rows = sweep(args.methods, args.settings, args.rates, args.seeds, out / "runs", args.rerun)
     out.mkdir(parents=True, exist_ok=True)
-    with (out / "noise_sweep.csv").open("w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(out / "noise_sweep.csv", rows)
     wall = time.perf_counter() - start
     table = markdown(rows, args.methods, args.settings, args.rates)
     (out / "noise_sweep.md").write_text(table + f"\nWall time of the whole script: {wall:.0f} s.\n")

@@ -4,7 +4,9 @@
     python -m experiments.table2 --rerun         # recompute every cell
     python -m experiments.table2 --seeds 2 --methods icrl uaicrl --settings 1   # a slice
 
-Writes `table2.csv`, `table2.md` and the training curves of every method (paper Fig. D.1/D.2)
+Each cell reports both evaluation protocols (the greedy policy of a re-solve for the returned
+constraint, and the method's own last soft policy) and how well the learned cost recovers the
+constrained cells. Writes `table2.csv`, `table2.md` and the training curves of every method (paper Fig. D.1/D.2)
 into --out (default experiments/results), with the run directories under <out>/runs/.
 """
 
@@ -35,6 +37,23 @@ PAPER = {
     ("uaicrl", 0.001): ((0.797, 0.09), (0.739, 0.07), (0.401, 0.38)),
 }
 METHODS = ("gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda", "pi-lag")
+# results.json summary keys in the table: both protocols (sampled), the recovery of the constraint
+REPORTED = (
+    "feasible_reward",
+    "violation_rate",
+    "own_feasible_reward",
+    "own_violation_rate",
+    "iou",
+    "redundant_cost",
+)
+BLOCKS = (  # (key, title, paper's number beside it)
+    ("feasible_reward", "Feasible reward (higher is better), greedy re-solve protocol", True),
+    ("violation_rate", "Constraint violation rate (lower is better), greedy re-solve protocol", True),
+    ("own_feasible_reward", "Feasible reward, the method's own soft policy (the paper's protocol)", True),
+    ("own_violation_rate", "Constraint violation rate, the method's own soft policy (the paper's protocol)", True),
+    ("iou", "IoU of the cells the learned cost marks (> 0.5) with the constrained cells", False),
+    ("redundant_cost", "Mean learned cost on the free cells the demonstrations never enter", False),
+)
 RATES = (0.01, 0.001)
 SETTINGS = (1, 2, 3)
 
@@ -64,12 +83,9 @@ def markdown(rows: list[dict]) -> str:
     methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
     header = "| | " + " | ".join(f"p_s={p:g}, S{s}" for p in RATES for s in SETTINGS) + " |"
     lines = []
-    for metric, title in (
-        ("feasible_reward", "Feasible reward (higher is better)"),
-        ("violation_rate", "Constraint violation rate (lower is better)"),
-    ):
+    for metric, title, with_paper in BLOCKS:
         lines += [
-            f"**{title}**: ours mean ± std over seeds (paper)",
+            f"**{title}**: ours mean ± std over seeds" + (" (paper)" if with_paper else ""),
             "",
             header,
             "|---" * (1 + len(RATES) * len(SETTINGS)) + "|",
@@ -83,7 +99,7 @@ def markdown(rows: list[dict]) -> str:
                         cells.append("")
                         continue
                     text = f"{row[metric + '_mean']:.3f} ± {row[metric + '_std']:.3f}"
-                    paper = row.get("paper_" + metric)
+                    paper = row.get("paper_" + metric.removeprefix("own_")) if with_paper else None
                     cells.append(text + (f" ({paper:g})" if paper is not None else ""))
             lines.append(f"| {method} | " + " | ".join(cells) + " |")
         lines.append("")
@@ -115,15 +131,27 @@ def curves(runs: Path, rate: float, methods: list[str], path: Path) -> None:
         plots.method_curves(tables, SETTINGS, methods, f"Gridworld, p_s = {rate:g}", path)
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def grid_parser(description: str, rates: tuple[float, ...]) -> argparse.ArgumentParser:
+    """The command line of a Gridworld grid script: seeds, methods, settings, rates, out, rerun."""
+    parser = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--methods", nargs="+", default=list(METHODS))
     parser.add_argument("--settings", nargs="+", type=int, default=list(SETTINGS))
-    parser.add_argument("--rates", nargs="+", type=float, default=list(RATES))
+    parser.add_argument("--rates", nargs="+", type=float, default=list(rates))
     parser.add_argument("--out", default="experiments/results")
     parser.add_argument("--rerun", action="store_true", help="recompute cells that have results")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    with path.open("w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = grid_parser(__doc__, RATES).parse_args(argv)
     out = Path(args.out)
     runs = out / "runs"
     rows, start = [], time.perf_counter()
@@ -140,11 +168,7 @@ def main(argv: list[str] | None = None) -> None:
                         "setting": setting,
                         "random_rate": rate,
                         "seeds": args.seeds,
-                        **{
-                            f"{m}_{k}": summary[m][k]
-                            for m in ("feasible_reward", "violation_rate")
-                            for k in ("mean", "std")
-                        },
+                        **{f"{m}_{k}": summary[m][k] for m in REPORTED for k in ("mean", "std")},
                         "paper_feasible_reward": paper[0],
                         "paper_violation_rate": paper[1],
                         "gap_to_pi_lag_feasible_reward": ceiling["feasible_reward"]["mean"]
@@ -158,10 +182,7 @@ def main(argv: list[str] | None = None) -> None:
                     flush=True,
                 )
     out.mkdir(parents=True, exist_ok=True)
-    with (out / "table2.csv").open("w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(out / "table2.csv", rows)
     wall = time.perf_counter() - start
     (out / "table2.md").write_text(markdown(rows) + f"\nWall time of the whole script: {wall:.0f} s.\n")
     for rate in args.rates:

@@ -137,3 +137,19 @@ def test_uaicrl_reaches_the_goal_on_setting_3_at_a_random_rate_of_0_1(tmp_path):
     feasible = [row["exact_feasible_reward"] for row in results["per_seed"]]
     assert sum(value > 0.8 * results["optimal_feasible_reward"] for value in feasible) >= 2, feasible
     assert results["summary"]["recall"]["mean"] > 0.9  # the learned cost marks the walls
+
+
+def test_noise_sweep_table_and_figure_from_rows(tmp_path):
+    from experiments import noise_sweep
+
+    rows = []
+    for method, level in (("icrl", 0.5), ("uaicrl", 0.7)):
+        for rate in (0.01, 0.1):
+            row = {"method": method, "setting": 3, "random_rate": rate, "optimum": 0.9 - rate}
+            for key, _ in noise_sweep.COLUMNS:
+                row[f"{key}_mean"], row[f"{key}_std"] = level - rate, 0.1
+            rows.append(row)
+    table = noise_sweep.markdown(rows, ["icrl", "uaicrl"], [3], [0.01, 0.1])
+    assert "| optimum | 0.890 | 0.800 |" in table and "| uaicrl | 0.690 ± 0.100 | 0.600 ± 0.100 |" in table
+    noise_sweep.figure(rows, ["icrl", "uaicrl"], [3], tmp_path / "sweep.png")
+    assert (tmp_path / "sweep.png").stat().st_size > 10_000

@@ -200,7 +200,7 @@ class Program(AlgorithmOne):
     generated_weight: float = 1.0  # weight of a generated step in the constraint objective
     buffer_size: int = 0  # nominal replay buffer (trajectories); 0: only the iteration's own
     expected_entries: bool = False  # fit to the expected entered cell of each step (`fit_view`)
-    expert_budget: bool = False  # epsilon = the demonstrations' own risk (`with_budget`)
+    expert_budget: bool = False  # epsilon = the demonstrations' own expected cost (`with_budget`)
 
     @property
     def model(self) -> tabular.TabularModel:
