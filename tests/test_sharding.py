@@ -17,8 +17,11 @@ RUNS = {
     "forward": ["--env", "point-wall", "--method", "dlpo", "--iterations", "4", "--set", "ppo.num_envs=8",
                 "--set", "ppo.rollout_steps=16", "--set", "ppo.minibatches=2", "--set", "loop.updates_per_call=2",
                 "--set", "loop.eval_episodes=4"],
+    # the fixed budget: with the expert's, the multiplier steps on the difference of two nearly equal
+    # costs, which turns the 1e-6 rounding of a differently partitioned program into 1e-3 in it
     "gridworld": ["--env", "gridworld", "--method", "icrl", "--iterations", "2", "--set", "loop.eval_episodes=8",
-                  "--set", "expert.episodes=4", "--set", "loop.iterations_per_call=1"],
+                  "--set", "expert.episodes=4", "--set", "loop.iterations_per_call=1",
+                  "--set", "solver.budget_from=fixed"],
 }  # fmt: skip
 
 
