@@ -343,9 +343,7 @@ class Program(AlgorithmOne):
     def recovery(self, constraint_params: Any, expert: ConstraintBatch) -> dict[str, jax.Array]:
         """`metrics.constraint_recovery` of the cost the solver sees; the demonstrations' cells are the
         ones they enter or start in."""
-        cells = batch_cells(expert).ravel()
-        visited = jnp.zeros(self.env.num_states, bool).at[jnp.maximum(cells, 0)].max(cells >= 0)
-        visited = visited.at[self.env.start_cell].set(True)
+        visited = visited_cells(batch_cells(expert).ravel(), self.env.num_states).at[self.env.start_cell].set(True)
         return metrics.constraint_recovery(self.cost_per_cell(constraint_params), self.true_cost, visited)
 
 
@@ -354,11 +352,16 @@ def batch_cells(batch: ConstraintBatch) -> jax.Array:
     return jnp.where(batch.mask > 0, jnp.argmax(batch.obs, axis=-1), -1)
 
 
+def visited_cells(cells: jax.Array, num_states: int) -> jax.Array:
+    """(S,) bool: the cells that appear in `cells` (any shape, -1 for padding)."""
+    return jnp.zeros(num_states, bool).at[jnp.maximum(cells, 0)].max(cells >= 0)
+
+
 def cost_map_metrics(learned: jax.Array, true: jax.Array, expert_cells: jax.Array) -> dict[str, jax.Array]:
     """Mean learned cost on the truly constrained cells, on the free cells, and on the free cells
     the demonstrations enter; the share of cells classified right at 0.5."""
     constrained, free = true > 0.5, true <= 0.5
-    visited = jnp.zeros_like(true, dtype=bool).at[jnp.maximum(expert_cells, 0)].max(expert_cells >= 0) & free
+    visited = visited_cells(expert_cells, true.shape[0]) & free
     mean_on = lambda mask: jnp.sum(learned * mask) / jnp.maximum(jnp.sum(mask), 1)  # noqa: E731
     return {
         "constraint/cost_constrained_cells": mean_on(constrained),

@@ -217,9 +217,14 @@ def run(
     return results, program, states
 
 
+def evaluation_keys(seeds: list[int]) -> jax.Array:
+    """(seeds,) the keys of each seed's fresh evaluation episodes."""
+    return jax.vmap(lambda s: jax.random.fold_in(jax.random.PRNGKey(s), EVAL_STREAM))(jnp.asarray(seeds))
+
+
 def evaluate(program: icrl.AlgorithmOne, states, config: TrainConfig, seeds: list[int], env) -> dict:
     """Final policies on fresh episodes with the true constraint: results.json's content."""
-    keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.PRNGKey(s), EVAL_STREAM))(jnp.asarray(seeds))
+    keys = evaluation_keys(seeds)
     temperature = jnp.float32(config.solver.eval_temperature)
     episodes = config.loop.eval_episodes
     per_episode = jax.jit(jax.vmap(lambda s, k: program.evaluate(s, k, episodes, temperature)))(states, keys)
@@ -256,7 +261,7 @@ def with_tabular_scores(results: dict, program, last_states, states, config: Tra
     same fresh episodes, the exact expectations of both protocols' policies (`exact_*`, no sampling),
     the ceiling (the best feasible reward of any policy) and the recovery of the constrained cells."""
     seeds, episodes = results["seeds"], config.loop.eval_episodes
-    keys = jax.vmap(lambda s: jax.random.fold_in(jax.random.PRNGKey(s), EVAL_STREAM))(jnp.asarray(seeds))
+    keys = evaluation_keys(seeds)
     temperature = jnp.float32(config.solver.eval_temperature)
     policies = {
         "resolve": jax.vmap(lambda s: program.evaluation_policy(s, temperature))(states),
