@@ -4,7 +4,8 @@ One `update(state) -> (state, metrics)`: roll `rollout_steps` steps of `num_envs
 auto-reset, fit the observation statistics (and, with `normalize_returns`, scale reward and cost by
 the running std of their discounted returns, as the authors' VecNormalize), compute truncation-aware
 GAE of the reward and of the cost, run `epochs` x `minibatches` clipped-surrogate steps on
-A_r - nu A_c (standardised per minibatch), then move the multiplier nu on the rollout's mean
+A_r - nu A_c (standardised per minibatch; observations normalised with the statistics the policy
+acted with, which then take in the rollout), then move the multiplier nu on the rollout's mean
 per-step raw cost against the budget. The metrics also report the last finished training episode
 of every env (return, feasible return, true-cost violation): the paper's training curves at no
 extra rollout.
@@ -216,7 +217,8 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         total = policy_loss + config.value_coef * (reward_loss + cost_loss)
         approx_kl = jnp.mean(minibatch.log_prob - log_prob)
         return total, {"policy_loss": policy_loss, "reward_critic_loss": reward_loss, "cost_critic_loss": cost_loss,
-                       "approx_kl": approx_kl}  # fmt: skip
+                       "approx_kl": approx_kl, "clip_fraction": jnp.mean(jnp.abs(ratio - 1) > config.clip),
+                       "ratio_deviation": jnp.max(jnp.abs(ratio - 1))}  # fmt: skip
 
     def update(state: TrainState, cost_params: Any = None) -> tuple[TrainState, dict]:
         key, rollout_key, shuffle_key = jax.random.split(state.key, 3)
@@ -226,8 +228,10 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
             jax.random.split(rollout_key, config.rollout_steps),
         )  # batch fields: (T, E, ...)
         nonfinite_envs = jnp.sum(~jnp.all(jnp.isfinite(batch.next_obs), axis=(0, 2)))
+        # the update sees the observations as the policy saw them when it acted (so the importance
+        # ratio starts at 1); the statistics take in this rollout for the next one
         obs_stats = running_stats.update_stats(state.obs_stats, batch.obs)
-        norm = lambda obs: running_stats.normalize(obs_stats, obs)  # noqa: E731
+        norm = lambda obs: running_stats.normalize(state.obs_stats, obs)  # noqa: E731
         raw_cost = batch.cost
         batch = batch._replace(obs=norm(batch.obs), next_obs=norm(batch.next_obs))
         return_trace, return_stats = state.return_trace, state.return_stats
