@@ -80,6 +80,27 @@ def test_icrl_presets_carry_the_authors_loop_and_table_b1(task):
     assert pairs["ppo.num_envs"] == "512" and pairs["ppo.rollout_steps"] == "20"
 
 
+@pytest.mark.parametrize("task", sorted(ICRL_LOOP))
+def test_the_recorded_forward_solver_is_the_one_the_program_runs(task):
+    """config.json records `icrl.resolved(config)`: its ppo section is the program's forward solver,
+    for every method, and UAICRL's CVaR level is the task's Table B.1 level."""
+    import envs
+    from uaicrl_jax import icrl
+    from uaicrl_jax.config import METHODS, method_config, to_dict
+    from uaicrl_jax.forward_config import TASK_VALUES, icrl_preset_pairs
+
+    env = envs.make(task)
+    for method in METHODS:
+        config = icrl.resolved(method_config(method, icrl_preset_pairs(task, 0.1, "gaussian", "0")), env)
+        assert icrl.build(config, env).ppo == config.ppo
+        assert to_dict(icrl.resolved(config, env)) == to_dict(config)
+        expected = ("cvar", TASK_VALUES[task]["risk_level"]) if method in ("uaicrl", "uaicrl-nda") else None
+        if expected:
+            assert (config.ppo.risk_measure, config.ppo.risk_level) == expected
+        elif not icrl.METHODS[method].distributional:
+            assert config.ppo.risk_measure == "expectation" and config.ppo.cost_critic == "scalar"
+
+
 def reference_expert(task: str, path):
     """An expert file of `task` from its published demonstration (tests/data/reference_experts/): the
     first 200 steps, the observation cut to the env's layout (Ant's 84 zero contact-force entries go)."""

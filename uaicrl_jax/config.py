@@ -127,7 +127,8 @@ class TrainConfig:
 
 
 # What a method means beyond its name: UAICRL's risk-sensitive constraint (paper Eq. 4) uses CVaR;
-# the paper gives no Gridworld level, so we take the 0.25 of its HalfCheetah and Pendulum runs.
+# the paper gives no Gridworld level, so we take the 0.25 of its HalfCheetah and Pendulum runs (the
+# continuous presets then set the task's Table B.1 level, `forward_config.icrl_assignments`).
 METHOD_DEFAULTS: dict[str, tuple[str, ...]] = {
     "uaicrl": ("solver.risk_measure=cvar", "solver.risk_level=0.25"),
     "uaicrl-nda": ("solver.risk_measure=cvar", "solver.risk_level=0.25"),

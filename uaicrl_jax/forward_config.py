@@ -165,6 +165,10 @@ ICRL_LOOP: dict[str, tuple] = {
 }
 
 
+# PPO fields that an ICRL run derives from its method and `solver` section (`solver_config`)
+METHOD_SET_PPO_FIELDS = ("cost_critic", "risk_measure", "risk_level")
+
+
 def _value(value) -> str:
     return ",".join(str(v) for v in value) if isinstance(value, (list, tuple)) else str(value)
 
@@ -172,13 +176,16 @@ def _value(value) -> str:
 def icrl_assignments(task: str, noise_std: float) -> list[str]:
     """`section.field=value` settings of an ICRL-family run on `task`: the PPO-Lag preset as its
     forward solver and the loop and constraint values above (the constraint-net learning rate decays
-    by 0.9 per iteration and sees (s', a), as the authors')."""
+    by 0.9 per iteration and sees (s', a), as the authors'). The forward solver's critic and risk
+    follow from the method and the `solver` section (`icrl_continuous.solver_config`), whose risk
+    level is the task's Table B.1 level."""
     if task not in ICRL_LOOP:
         return []
     iterations, updates, episodes, hidden, lr, beta, backward = ICRL_LOOP[task]
     ppo = dataclasses.asdict(preset(task, noise_std, "ppo-lag").ppo)
-    pairs = [f"ppo.{name}={_value(value)}" for name, value in ppo.items()]
+    pairs = [f"ppo.{name}={_value(value)}" for name, value in ppo.items() if name not in METHOD_SET_PPO_FIELDS]
     pairs += [
+        f"solver.risk_level={TASK_VALUES[task]['risk_level']}",
         f"loop.iterations={iterations}", f"loop.forward_updates={updates}", f"loop.nominal_episodes={episodes}",
         f"loop.eval_episodes={EVAL_EPISODES.get(task, 10)}", "loop.nominal_buffer=0",
         f"expert.episodes={episodes}", f"constraint.hidden={_value(hidden)}", f"constraint.learning_rate={lr}",

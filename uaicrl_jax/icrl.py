@@ -403,6 +403,17 @@ def flow_settings(f: FTGConfig) -> dict:
     return dict(hidden=tuple(f.hidden), learning_rate=f.learning_rate, eps=f.eps, reward_scale=f.reward_scale)
 
 
+def resolved(config: TrainConfig, env) -> TrainConfig:
+    """The config as the program runs it, which config.json records: on a continuous task its `ppo`
+    section becomes the forward solver the method derives from it (`icrl_continuous.solver_config`:
+    critic, risk from the `solver` section, multiplier rule). Applying it twice changes nothing."""
+    if hasattr(env, "num_states"):
+        return config
+    from uaicrl_jax.icrl_continuous import solver_config
+
+    return dataclasses.replace(config, ppo=solver_config(config, METHODS[config.method]))
+
+
 def build(config: TrainConfig, env) -> AlgorithmOne:
     """The program of a run: tabular on the Gridworld, `icrl_continuous` on the continuous tasks."""
     s, f = config.solver, config.ftg

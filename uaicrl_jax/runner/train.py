@@ -170,6 +170,7 @@ def run(
     """`train`, also returning the compiled program's description and the final states (seeds first)."""
     validate(config)
     env = make_env(config)
+    config = icrl.resolved(config, env)
     out = Path(config.out) if config.out else default_out(config)
     config = dataclasses.replace(config, out=str(out))
     prepare_directory(out, config)
