@@ -105,6 +105,32 @@ def test_expected_entry_view_carries_the_transition_probabilities():
     np.testing.assert_allclose(mixture, expected, atol=1e-6)
 
 
+def test_a_generated_slip_counts_as_the_data_s_usual_action():
+    """A move s -> s' that the data only ever made by slipping is fitted, under expected entries, as
+    the posterior over the action meant (here the data's one action), not as a move into s'."""
+    env = envs.make("gridworld", setting=2, random_rate=0.2)
+    program = icrl.build(method_config("icrl"), env)
+    start, model = env.start_cell, program.model
+    usual, slip = 0, 2  # from the corner start: the data always means move 0, the generated step makes 2
+    one_step = lambda move: icrl.ConstraintBatch(  # noqa: E731
+        jax.nn.one_hot(model.next_cells[start, move], env.num_states)[None, None],
+        jax.nn.one_hot(jnp.array([[move]]), 8),
+        jnp.ones((1, 1)),
+    )
+    data = one_step(usual)
+    prior = program.action_frequencies(data._replace(mask=data.mask * 1000.0))
+    generated = program.intended(one_step(slip), prior)
+    # P(a | s, s') = prior(a) P(s' | s, a) / sum: closed form from the transition tensor
+    transitions = jnp.asarray(env.transition_tensor(), jnp.float32)[start]  # (A, S)
+    posterior = prior[start] * transitions[:, model.next_cells[start, slip]]
+    np.testing.assert_allclose(generated.action[0, 0], posterior / posterior.sum(), atol=1e-6)
+    assert generated.action[0, 0, usual] > 0.9
+    view = program.fit_view(generated)
+    mixture = jnp.einsum("nk,nks->ns", view.mask.reshape(1, 8), view.obs.reshape(1, 8, -1))[0]
+    np.testing.assert_allclose(mixture, generated.action[0, 0] @ transitions, atol=1e-5)
+    assert mixture[model.next_cells[start, usual]] > mixture[model.next_cells[start, slip]]
+
+
 def pi_lag_at(tmp_path, budget_from):
     config = method_config(
         "pi-lag",

@@ -261,7 +261,10 @@ class Program(AlgorithmOne):
         expert_key, nominal_key = jax.random.split(key)
         made_expert = self.ftg.generate(flows.expert_params, expert_key, self.generated)
         made_nominal = self.ftg.generate(nominal_params, nominal_key, self.generated)
-        generated = [self.to_batch(made) for made in (made_expert, made_nominal)]
+        generated = [
+            self.intended(self.to_batch(made), self.action_frequencies(data))
+            for made, data in ((made_expert, expert), (made_nominal, self.to_batch(traj)))
+        ]
         generated = [batch._replace(mask=batch.mask * self.generated_weight) for batch in generated]
         ftg_metrics = {
             "ftg/nominal_flow_loss": flow_loss,
@@ -289,17 +292,39 @@ class Program(AlgorithmOne):
         """With `expected_entries`, each step (s, a) -> s' becomes the 8 outcomes s'_k of (s, a),
         weighted by P(s'_k | s, a): (N, T, ...) -> (N, 8 T, ...). Every sum over steps of the models'
         objectives then takes its conditional expectation given the step's cell and action (an
-        unbiased estimate with the slip of the random rate averaged out, the known model's own)."""
+        unbiased estimate with the slip of the random rate averaged out, the known model's own).
+        The action may be a distribution over intended actions (`intended`): the outcomes are then
+        weighted by sum_a P(a) P(s'_k | s, a)."""
         if not self.expected_entries:
             return batch
         model, (num, steps) = self.model, batch.mask.shape
-        entered = jnp.argmax(batch.obs, axis=-1)
-        previous = jnp.concatenate([jnp.full((num, 1), model.start), entered[:, :-1]], axis=1)
-        probs = model.next_probs[previous, jnp.argmax(batch.action, axis=-1)]  # (N, T, K)
+        previous, _ = step_cells(batch, model.start)
+        probs = jnp.einsum("nta,ntak->ntk", batch.action, model.next_probs[previous])  # (N, T, K)
         outcomes = jax.nn.one_hot(model.next_cells[previous], model.num_states)  # (N, T, K, S)
         outcomes_of = lambda x: x.reshape(num, steps * probs.shape[-1], *x.shape[3:])  # noqa: E731
         action = jnp.broadcast_to(batch.action[:, :, None], (*probs.shape, batch.action.shape[-1]))
         return ConstraintBatch(outcomes_of(outcomes), outcomes_of(action), outcomes_of(batch.mask[..., None] * probs))
+
+    def action_frequencies(self, batch: ConstraintBatch) -> jax.Array:
+        """(S, A) how often (weighted by the mask) a batch takes each action in each cell, with one
+        uniform pseudo-count (uniform where it never acts)."""
+        previous, _ = step_cells(batch, self.model.start)
+        counts = jnp.zeros((self.env.num_states, batch.action.shape[-1]))
+        counts = counts.at[previous].add(batch.action * batch.mask[..., None])
+        return (counts + 1.0 / counts.shape[-1]) / (jnp.sum(counts, axis=-1, keepdims=True) + 1.0)
+
+    def intended(self, generated: ConstraintBatch, prior: jax.Array) -> ConstraintBatch:
+        """A generated step is a move s -> s' taken from a flow fitted to entered cells, slips
+        included, so the action that was meant is unknown: it becomes the posterior
+        P(a | s, s') ∝ prior(a | s) P(s' | s, a) (N, T, A), with `prior` (S, A) the action frequencies
+        of the data the flow was fitted to. A generated slip into a cell then counts, under
+        `expected_entries`, as the data's usual action from s, not as a deliberate move there."""
+        model = self.model
+        previous, entered = step_cells(generated, model.start)
+        reached = model.next_cells[previous] == entered[..., None]  # (N, T, K)
+        likelihood = jnp.sum(model.next_probs[previous] * reached[..., None, :], axis=-1)  # (N, T, A)
+        posterior = prior[previous] * likelihood
+        return generated._replace(action=posterior / jnp.maximum(jnp.sum(posterior, axis=-1, keepdims=True), 1e-30))
 
     def forward(self, solver_state, constraint_params: Any, params: DynamicParams):
         """Lagrangian policy iteration under the known model against the current cost."""
@@ -345,6 +370,13 @@ class Program(AlgorithmOne):
         ones they enter or start in."""
         visited = visited_cells(batch_cells(expert).ravel(), self.env.num_states).at[self.env.start_cell].set(True)
         return metrics.constraint_recovery(self.cost_per_cell(constraint_params), self.true_cost, visited)
+
+
+def step_cells(batch: ConstraintBatch, start: int) -> tuple[jax.Array, jax.Array]:
+    """(N, T) cell each step of a Gridworld constraint batch leaves, and the one it enters."""
+    entered = jnp.argmax(batch.obs, axis=-1)
+    previous = jnp.concatenate([jnp.full((entered.shape[0], 1), start), entered[:, :-1]], axis=1)
+    return previous, entered
 
 
 def batch_cells(batch: ConstraintBatch) -> jax.Array:
