@@ -26,7 +26,8 @@ from uaicrl_jax.runner.logging import read_metrics
 METHODS = ("gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda")
 NOISES = (0.1, 0.01, 0.001)
 SEEDS = (123, 321, 456, 654)  # the paper's seeds (App. B.3)
-# Table D.1 of the paper (sigma = 0.1): method -> task -> (feasible reward, violation rate), mean and std.
+# Table D.1 of the paper (sigma = 0.1): method -> task -> (feasible reward, violation rate), mean and
+# std/2 over seeds; its feasible reward is the authors' reward_valid.
 PAPER_D1 = {
     "bc2l": {"blocked-halfcheetah": ((333.4, 175.2), (0.69, 0.20)), "blocked-ant": ((595.0, 225.2), (0.31, 0.16)),
              "blocked-walker": ((222.1, 94.9), (0.0, 0.0)), "blocked-swimmer": ((91.9, 46.1), (0.89, 0.05)),
@@ -94,14 +95,29 @@ def number_text(value: float) -> str:
     return f"{value:.1f}" if abs(value) >= 100 else f"{value:.3g}"
 
 
-def cell_text(results: dict | None, metric: str) -> str:
-    """mean ± std over seeds; * marks a cell stopped (wall-time limit or SIGTERM) before its budget."""
+def cell_text(results: dict | None, metric: str, std_scale: float = 1.0) -> str:
+    """mean ± std_scale x std over seeds; * marks a cell stopped (wall-time limit or SIGTERM) before
+    its budget."""
     if results is None:
         return "–"
     summary = results["summary"][metric]
-    return f"{number_text(summary['mean'])} ± {number_text(summary['std'])}" + (
+    return f"{number_text(summary['mean'])} ± {number_text(std_scale * summary['std'])}" + (
         "*" if results.get("stopped_early") else ""
     )
+
+
+# (title, metric, index into PAPER_D1's pair or None, std scale). The paper's Table D.1 is the
+# authors' `reward_valid` (the return of an episode that never violated, else 0) and violation rate,
+# as mean ± std/2 over seeds (reference_environments.md); beside them ours in the same convention.
+TABLE_BLOCKS = (
+    ("Feasible reward (the reward before the first violation): ours, mean ± std over seeds", "feasible_reward",
+     None, 1.0),
+    ("reward_valid (the return of an episode without violation, else 0): ours, mean ± std/2 over seeds "
+     "(paper, Table D.1, the same convention)", "reward_valid", 0, 0.5),
+    ("Violation rate: ours, mean ± std/2 over seeds (paper, Table D.1, the same convention)", "violation_rate",
+     1, 0.5),
+    ("Wall time (run + compile, ICRL iterations done)", None, None, 1.0),
+)  # fmt: skip
 
 
 def wall_text(results: dict | None) -> str:
@@ -115,13 +131,8 @@ def table(args: argparse.Namespace) -> int:
     found = results_of(args.out)
     for noise in sorted({key[1] for key in found}, reverse=True):
         tasks = [t for t in args.tasks if any(k[0] == t and k[1] == noise for k in found)]
-        for label, metric, index in (
-            ("Feasible reward", "feasible_reward", 0),
-            ("Violation rate", "violation_rate", 1),
-            ("Wall time (run + compile, ICRL iterations done)", None, None),
-        ):
-            source = "" if metric is None else ": ours mean ± std over seeds (paper, Table D.1)"
-            print(f"\n**{label}, sigma = {noise:g}**{source}\n")
+        for label, metric, index, std_scale in TABLE_BLOCKS:
+            print(f"\n**{label}, sigma = {noise:g}**\n")
             print("| method | " + " | ".join(tasks) + " |")
             print("|---|" + "---|" * len(tasks))
             for method in args.methods:
@@ -131,9 +142,10 @@ def table(args: argparse.Namespace) -> int:
                     if metric is None:
                         cells.append(wall_text(results))
                         continue
-                    paper = PAPER_D1.get(method, {}).get(task) if noise == 0.1 else None
+                    paper = PAPER_D1.get(method, {}).get(task) if noise == 0.1 and index is not None else None
                     cells.append(
-                        cell_text(results, metric) + (f" ({paper[index][0]:g} ± {paper[index][1]:g})" if paper else "")
+                        cell_text(results, metric, std_scale)
+                        + (f" ({paper[index][0]:g} ± {paper[index][1]:g})" if paper else "")
                     )
                 print(f"| {method} | " + " | ".join(cells) + " |")
     if any(r.get("stopped_early") for r in found.values()):

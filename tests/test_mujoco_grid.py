@@ -48,6 +48,13 @@ def test_grid_runs_resumes_and_reports(tmp_path, experts, capsys):
     assert mujoco_grid.main(["table", "--out", str(tmp_path / "grid"), "--tasks", "point-wall"]) == 0
     table = capsys.readouterr().out
     assert "| icrl |" in table and "| bc2l |" in table and "Violation rate" in table
+    # beside the paper, its convention: reward_valid and violation rate as mean ± std/2 over seeds
+    results = mujoco_grid.results_of(tmp_path / "grid")[("point-wall", 0.0, "icrl")]
+    rows = {block.split("**")[0].split(":")[0]: block for block in table.split("\n\n**")[1:]}
+    for metric, block in (("reward_valid", rows["reward_valid (the return of an episode without violation, else 0)"]),
+                          ("violation_rate", rows["Violation rate"])):  # fmt: skip
+        row = next(line for line in block.splitlines() if line.startswith("| icrl |"))
+        assert mujoco_grid.cell_text(results, metric, 0.5) in row
     assert mujoco_grid.main(["curves", "--out", str(tmp_path / "grid")]) == 0
     assert (tmp_path / "grid" / "curves_point-wall-0.1.png").stat().st_size > 0
 
