@@ -66,6 +66,24 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
         assert "ftg/nominal_flow_loss" in rows[0] and 0.0 <= float(rows[0]["ftg/generated_expert_violation"]) <= 1.0
 
 
+@POINT_WALL_EXPERT
+def test_the_expert_budget_lets_the_continuous_multiplier_fall(expert_file, tmp_path):
+    """The paper's budget 1e-8 against a sigmoid cost: every dual step rises. With the expert budget
+    the multiplier moves on the nominal cost against the demonstrations' and can fall."""
+    multipliers = {}
+    for budget_from in ("fixed", "expert"):
+        out = tmp_path / budget_from
+        argv = ["train", "--env", "point-wall", "--method", "icrl", "--expert", str(expert_file), "--seeds", "1",
+                "--iterations", "4", "--out", str(out), *TINY_PPO, *TINY_LOOP, "--set", "ppo.multiplier_lr=1.0",
+                "--set", f"solver.budget_from={budget_from}"]  # fmt: skip
+        assert main(argv) == 0
+        with open(out / "metrics.csv") as file:
+            multipliers[budget_from] = np.array([float(r["solver/multiplier"]) for r in csv.DictReader(file)])
+        assert json.loads((out / "config.json").read_text())["config"]["solver"]["budget_from"] == budget_from
+    assert np.all(np.diff(multipliers["fixed"]) > 0)
+    assert np.any(np.diff(multipliers["expert"]) < 0)
+
+
 def test_a_missing_expert_file_is_refused_in_one_sentence(tmp_path, capsys):
     assert main(["train", "--env", "point-wall", "--method", "icrl", "--out", str(tmp_path / "n")]) == 2
     assert "training on 'point-wall' needs demonstrations: pass --expert FILE" in capsys.readouterr().err

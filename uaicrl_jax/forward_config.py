@@ -202,6 +202,8 @@ def icrl_assignments(task: str, noise_std: float) -> list[str]:
 
 
 def icrl_preset_pairs(task: str, noise_std: float, noise_mode: str, seeds: str) -> list[str]:
-    """The settings an ICRL-family run on a continuous task starts from: env, preset, seeds ("0,1,...")."""
+    """The settings an ICRL-family run on a continuous task starts from: env, the paper's fixed budget
+    (App. B.3; `solver.budget_from=expert` is the alternative), preset, seeds ("0,1,...")."""
     return [f"env.name={task}", f"env.noise_std={noise_std}", f"env.noise_mode={noise_mode}",
-            "env.observation=state", *icrl_assignments(task, noise_std), f"seeds={seeds}"]  # fmt: skip
+            "env.observation=state", "solver.budget_from=fixed", *icrl_assignments(task, noise_std),
+            f"seeds={seeds}"]  # fmt: skip

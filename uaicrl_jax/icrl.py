@@ -509,4 +509,5 @@ def build_continuous(config: TrainConfig, env, method: Method):
         generated_weight=f.generated_weight,
         expert_steps=f.expert_steps,
         nominal_steps=f.nominal_steps,
+        expert_budget=config.solver.budget_from == "expert",
     )

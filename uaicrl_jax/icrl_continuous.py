@@ -43,6 +43,7 @@ class ContinuousProgram(AlgorithmOne):
     expert_steps: int = 0  # flow-matching steps for F_e, before the loop
     nominal_steps: int = 0  # steps for F_hat per iteration
     expert_trajectories: Trajectories | None = None  # the demonstrations, for F_e (set by `with_expert`)
+    expert_budget: bool = False  # epsilon = the demonstrations' mean per-step learned cost (`with_budget`)
 
     def with_expert(self, arrays: dict) -> "ContinuousProgram":
         """The program with the demonstrations that FTG's expert flow is fitted to."""
@@ -84,9 +85,9 @@ class ContinuousProgram(AlgorithmOne):
     def forward(self, solver_state, constraint_params: Any, params: DynamicParams):
         """`forward_updates` PPO updates; the metrics of the last one (its training-episode curves
         renamed forward/*, since train/* are the nominal episodes of the loop)."""
-        update = self.solver[1]
+        update, budget = self.solver[1], params.solver.budget if self.expert_budget else None
         solver_state, history = jax.lax.scan(
-            lambda state, _: update(state, constraint_params), solver_state, None, length=self.forward_updates
+            lambda state, _: update(state, constraint_params, budget), solver_state, None, length=self.forward_updates
         )
         last = {name.replace("train/", "forward/"): value[-1] for name, value in history.items()}
         steps = jnp.sum(history["train/env_steps"])
@@ -118,10 +119,24 @@ class ContinuousProgram(AlgorithmOne):
         act = ppo_lag.act_stochastic(self.env, self.ppo, solver_state)
         return rollout_episodes(self.env, act, key, self.nominal_episodes, self.env.horizon)
 
+    def expert_step_cost(self, constraint_params: Any, expert: ConstraintBatch) -> jax.Array:
+        """The demonstrations' mean per-step learned cost."""
+        cost = self.constraint.cost(constraint_params, expert.obs, expert.action)
+        return jnp.sum(cost * expert.mask) / jnp.maximum(jnp.sum(expert.mask), 1.0)
+
+    def with_budget(self, params: DynamicParams, constraint_params: Any, expert: ConstraintBatch) -> DynamicParams:
+        """With `expert_budget`, the budget of the forward solver, whose multiplier moves on the
+        rollout's mean per-step cost, is the same statistic of the demonstrations under the learned
+        cost: the policy may pay as much cost per step as the expert. (The multiplier of the paper's
+        1e-8 against a sigmoid cost that is never 0 can only rise.)"""
+        if not self.expert_budget or self.method.cost_source != "learned":
+            return params
+        budget = self.expert_step_cost(constraint_params, expert)
+        return params.replace(solver=params.solver.replace(budget=budget))
+
     def model_metrics(self, constraint_params: Any, expert: ConstraintBatch) -> dict[str, jax.Array]:
         """Mean learned cost on the expert's steps (the Gridworld's cost map has no counterpart)."""
-        cost = self.constraint.cost(constraint_params, expert.obs, expert.action)
-        return {"constraint/cost_expert_steps": jnp.sum(cost * expert.mask) / jnp.maximum(jnp.sum(expert.mask), 1.0)}
+        return {"constraint/cost_expert_steps": self.expert_step_cost(constraint_params, expert)}
 
     def final_solve(self, state: LoopState, params: DynamicParams) -> LoopState:
         """The policy of the last iteration is the one returned (no extra forward step)."""

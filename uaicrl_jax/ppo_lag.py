@@ -15,7 +15,8 @@ the cost return Z(s) (DLPO; spline or plain head, regressed by quantile-Huber on
 distributional Bellman targets), whose risk rho(Z(s)) (expectation, CVaR, VaR, Wang, EVaR) is the
 baseline of the cost GAE, as in Alg. 2. The cost is the env's true cost, or any
 `cost_fn(cost_params, obs, action, next_obs)` (the learned cost of the ICRL loop, its parameters
-passed to each `update(state, cost_params)`), computed inside the rollout.
+passed to each `update(state, cost_params)`), computed inside the rollout; the ICRL loop may pass
+the budget too (`update(state, cost_params, budget)`).
 """
 
 from __future__ import annotations
@@ -220,7 +221,9 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
                        "approx_kl": approx_kl, "clip_fraction": jnp.mean(jnp.abs(ratio - 1) > config.clip),
                        "ratio_deviation": jnp.max(jnp.abs(ratio - 1))}  # fmt: skip
 
-    def update(state: TrainState, cost_params: Any = None) -> tuple[TrainState, dict]:
+    def update(state: TrainState, cost_params: Any = None, budget: Any = None) -> tuple[TrainState, dict]:
+        """One rollout and PPO update; `budget` (traced) replaces `config.budget` when given."""
+        budget = config.budget if budget is None else budget
         key, rollout_key, shuffle_key = jax.random.split(state.key, 3)
         (env_state, _, _, episodes, _), (batch, true_cost, done, unstable) = jax.lax.scan(
             env_step,
@@ -288,12 +291,12 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         if config.multiplier_rule == "pid":
             kp, ki, kd = config.pid_gains
             pid, multiplier = lagrangian.pid_update(
-                state.pid, mean_cost, config.budget, kp, ki, kd, config.multiplier_max
+                state.pid, mean_cost, budget, kp, ki, kd, config.multiplier_max
             )
         else:
             pid = state.pid
             multiplier = lagrangian.projected_ascent(
-                state.multiplier, mean_cost, config.budget, config.multiplier_lr, config.multiplier_max
+                state.multiplier, mean_cost, budget, config.multiplier_lr, config.multiplier_max
             )
         last = episodes.last
         metrics = {f"solver/{name}": value[-1] for name, value in info.items()} | {
