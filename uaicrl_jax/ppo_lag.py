@@ -290,9 +290,7 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         mean_cost = jnp.mean(raw_cost)
         if config.multiplier_rule == "pid":
             kp, ki, kd = config.pid_gains
-            pid, multiplier = lagrangian.pid_update(
-                state.pid, mean_cost, budget, kp, ki, kd, config.multiplier_max
-            )
+            pid, multiplier = lagrangian.pid_update(state.pid, mean_cost, budget, kp, ki, kd, config.multiplier_max)
         else:
             pid = state.pid
             multiplier = lagrangian.projected_ascent(
