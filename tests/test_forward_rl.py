@@ -13,6 +13,7 @@ import pytest
 from uaicrl_jax import lagrangian, risk, running_stats
 from uaicrl_jax.gae import gae
 from uaicrl_jax.networks import GaussianPolicy, gaussian_entropy, gaussian_log_prob
+from uaicrl_jax.ppo_lag import PPOConfig
 from uaicrl_jax.quantile_critic import (
     PlainQuantiles,
     SplineQuantiles,
@@ -71,12 +72,15 @@ def test_quantile_heads_never_cross(head):
     assert bool(jnp.all(jnp.diff(quantiles, axis=-1) >= 0.0))
 
 
-@pytest.mark.parametrize("head", [SplineQuantiles(32, 16, (64,)), PlainQuantiles(32, (64,))])
-def test_quantile_regression_recovers_the_return_distribution_of_a_toy_chain(head):
-    """s0 -> s1 -> end: c(s0) ~ U(0, 1), c(s1) ~ Bernoulli(0.3), gamma 0.9, so
-    Z(s1) = Bernoulli(0.3) and Z(s0) = U(0, 1) + 0.9 Bernoulli(0.3). The returns are below 1, so the
-    Huber threshold kappa must be small: with kappa = 1 the loss is quadratic everywhere here and
-    regresses expectiles, not quantiles (observed: a smooth ramp instead of the Bernoulli step)."""
+CHAIN_SAMPLES = np.random.default_rng(0).uniform(size=200_000) + 0.9 * (
+    np.random.default_rng(1).uniform(size=200_000) < 0.3
+)
+CHAIN_SCALE = 1.0 / CHAIN_SAMPLES.std()  # DLPO's costs are divided by the std of their discounted return
+
+
+def fit_toy_chain(head, kappa: float, steps: int = 3000) -> np.ndarray:
+    """s0 -> s1 -> end: c(s0) ~ U(0, 1), c(s1) ~ Bernoulli(0.3), gamma 0.9, both times CHAIN_SCALE, so
+    Z(s1) = s Bernoulli(0.3) and Z(s0) = s (U(0, 1) + 0.9 Bernoulli(0.3)): the (2, N) fitted quantiles."""
     gamma, batch = 0.9, 256
     one_hot = jnp.eye(2)
     params = head.init(jax.random.key(0), one_hot)
@@ -90,8 +94,8 @@ def test_quantile_regression_recovers_the_return_distribution_of_a_toy_chain(hea
             state == 0, jax.random.uniform(uniform_key, (batch,)), jax.random.bernoulli(bernoulli_key, 0.3, (batch,))
         )
         next_quantiles = head.apply(params, one_hot[jnp.ones_like(state)])
-        targets = bellman_targets(cost, next_quantiles, (state == 1).astype(jnp.float32), gamma)
-        return quantile_huber_loss(head.apply(params, one_hot[state]), targets, kappa=0.02)
+        targets = bellman_targets(cost * CHAIN_SCALE, next_quantiles, (state == 1).astype(jnp.float32), gamma)
+        return quantile_huber_loss(head.apply(params, one_hot[state]), targets, kappa)
 
     @jax.jit
     def update(carry, key):
@@ -100,18 +104,35 @@ def test_quantile_regression_recovers_the_return_distribution_of_a_toy_chain(hea
         updates, opt_state = optimizer.update(grads, opt_state)
         return (optax.apply_updates(params, updates), opt_state), None
 
-    (params, _), _ = jax.lax.scan(update, (params, opt_state), jax.random.split(jax.random.key(1), 3000))
-    predicted = np.asarray(head.apply(params, one_hot))
-    samples = np.random.default_rng(0).uniform(size=200_000) + 0.9 * (
-        np.random.default_rng(1).uniform(size=200_000) < 0.3
-    )
-    true_s0 = np.quantile(samples, np.asarray(risk.quantile_levels(32)))
-    true_s1 = (np.asarray(risk.quantile_levels(32)) > 0.7).astype(float)
-    assert np.mean(np.abs(predicted[0] - true_s0)) < 0.05  # 1-Wasserstein between the quantile atoms
-    assert np.mean(np.abs(predicted[1] - true_s1)) < 0.05
-    assert float(risk.cvar(jnp.asarray(predicted[0]), 0.25)) == pytest.approx(
-        float(risk.cvar(jnp.asarray(true_s0), 0.25)), abs=0.05
-    )
+    (params, _), _ = jax.lax.scan(update, (params, opt_state), jax.random.split(jax.random.key(1), steps))
+    return np.asarray(head.apply(params, one_hot))
+
+
+PRODUCTION = PPOConfig(cost_critic="spline", risk_measure="cvar", risk_level=0.25)  # DLPO's kappa and level
+SPLINE = SplineQuantiles(32, 16, (64,))  # a smaller critic than DLPO's (64 quantiles, 256 x 256), as fast to test
+
+
+@pytest.mark.parametrize("head", [SPLINE, PlainQuantiles(32, (64,))], ids=["spline", "plain"])
+def test_quantile_regression_recovers_the_return_distribution_of_a_toy_chain(head):
+    """DLPO's critic with the production kappa on return-scaled costs: the quantile atoms and the
+    preset's CVaR_0.25 of a skewed return distribution."""
+    predicted = fit_toy_chain(head, PRODUCTION.huber_kappa)
+    levels = np.asarray(risk.quantile_levels(32))
+    true_s0 = np.quantile(CHAIN_SAMPLES, levels) * CHAIN_SCALE
+    true_s1 = (levels > 0.7).astype(float) * CHAIN_SCALE
+    assert np.mean(np.abs(predicted[0] - true_s0)) < 0.05 * CHAIN_SCALE  # 1-Wasserstein between the atoms
+    assert np.mean(np.abs(predicted[1] - true_s1)) < 0.05 * CHAIN_SCALE
+    true_cvar = float(risk.cvar(jnp.asarray(true_s0), PRODUCTION.risk_level))
+    assert float(risk.cvar(jnp.asarray(predicted[0]), PRODUCTION.risk_level)) == pytest.approx(true_cvar, rel=0.1)
+
+
+def test_a_huber_threshold_of_one_bends_the_tail_of_return_scaled_costs():
+    """The cause the production kappa removes: with kappa = 1 the loss is quadratic over most of the
+    return-scaled spread and regresses expectiles, so the learned CVaR_0.25 misses by more than 10 %."""
+    predicted = fit_toy_chain(SPLINE, 1.0)
+    true_s0 = np.quantile(CHAIN_SAMPLES, np.asarray(risk.quantile_levels(32))) * CHAIN_SCALE
+    true_cvar = float(risk.cvar(jnp.asarray(true_s0), PRODUCTION.risk_level))
+    assert abs(float(risk.cvar(jnp.asarray(predicted[0]), PRODUCTION.risk_level)) - true_cvar) > 0.1 * true_cvar
 
 
 def test_projected_ascent_moves_the_multiplier_towards_feasibility():

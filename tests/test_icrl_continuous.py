@@ -58,8 +58,8 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
     assert all(np.isfinite(float(v)) for r in rows for v in r.values())
     if method != "pi-lag":
         assert "constraint/cost_expert_steps" in rows[0] and "constraint/loss" in rows[0]
-    if method.startswith("uaicrl"):
-        assert "constraint/mutual_information_nominal" in rows[0]
+    # MC dropout for UAICRL and UAICRL-NRS; UAICRL-NDA has no epistemic model (Table 1)
+    assert ("constraint/mutual_information_nominal" in rows[0]) == (method in ("uaicrl", "uaicrl-nrs"))
     if method in ("uaicrl", "uaicrl-nda"):
         assert results["options"]["risk"] == "cvar"
     if method in ("uaicrl", "uaicrl-nrs"):  # FTG: the nominal flow was refitted, episodes generated

@@ -56,6 +56,23 @@ def test_outputs_of_every_method(tmp_path, method):
     assert timing["compile_seconds"] > 0 and timing["run_seconds"] > 0
 
 
+def test_uaicrl_nda_has_no_epistemic_model_unless_asked():
+    """Table 1: UAICRL-NDA = UAICRL without FTG and without the epistemic (MC dropout) model; the
+    variant that keeps MC dropout is `constraint.model=mc_dropout`. An unknown model is refused."""
+    import envs
+    from uaicrl_jax.config import ConfigError, validate
+    from uaicrl_jax.constraints import ICRLConstraint
+    from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint
+
+    env = envs.make("gridworld", setting=1)
+    assert type(icrl.build(method_config("uaicrl-nda"), env).constraint) is ICRLConstraint
+    assert isinstance(icrl.build(method_config("uaicrl"), env).constraint, MCDropoutConstraint)
+    kept = method_config("uaicrl-nda", ["constraint.model=mc_dropout"])
+    assert isinstance(icrl.build(kept, env).constraint, MCDropoutConstraint)
+    with pytest.raises(ConfigError, match="constraint.model 'dropout' is not one of icrl, bc2l"):
+        validate(method_config("uaicrl", ["constraint.model=dropout"]))
+
+
 def test_same_seed_same_results_and_no_overwrite(tmp_path):
     first = train(tiny(tmp_path / "a"), log=quiet)
     second = train(tiny(tmp_path / "b"), log=quiet)

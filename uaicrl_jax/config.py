@@ -17,6 +17,7 @@ from uaicrl_jax.ppo_lag import PPOConfig
 from uaicrl_jax.risk import check_risk
 
 METHODS = ("pi", "pi-lag", "dlpo", "gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda")
+CONSTRAINT_MODELS = ("icrl", "bc2l", "gacl", "vicrl", "mc_dropout")
 
 
 class ConfigError(ValueError):
@@ -60,6 +61,7 @@ class SolverConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ConstraintConfig:
+    model: str = ""  # "": the method's own; else one of CONSTRAINT_MODELS (e.g. uaicrl-nda with mc_dropout)
     hidden: tuple[int, ...] = (64, 64, 64)  # authors' Gridworld constraint net
     learning_rate: float = 3e-3
     lr_decay: float = 1.0  # per ICRL iteration (authors: 1.0 on Gridworld, 0.9 on MuJoCo)
@@ -145,6 +147,10 @@ def validate(config: TrainConfig) -> TrainConfig:
     checks = [
         (config.method in METHODS, f"method {config.method!r} is not one of {', '.join(METHODS)}"),
         (len(config.seeds) > 0, "at least one seed is needed"),
+        (
+            config.constraint.model in ("", *CONSTRAINT_MODELS),
+            f"constraint.model {config.constraint.model!r} is not one of {', '.join(CONSTRAINT_MODELS)}",
+        ),
         (len(set(config.seeds)) == len(config.seeds), f"seeds {list(config.seeds)} repeat a value"),
         (0.0 <= config.env.random_rate <= 1.0, f"random rate {config.env.random_rate} is outside [0, 1]"),
         (0.0 < config.solver.gamma < 1.0, f"gamma {config.solver.gamma} is outside (0, 1)"),

@@ -58,7 +58,8 @@ METHODS = {
     "vicrl": Method("vicrl", "learned", model="vicrl"),
     "uaicrl": Method("uaicrl", "learned", distributional=True, model="mc_dropout", augment=True),
     "uaicrl-nrs": Method("uaicrl-nrs", "learned", model="mc_dropout", augment=True),
-    "uaicrl-nda": Method("uaicrl-nda", "learned", distributional=True, model="mc_dropout"),
+    # Table 1 and the authors' code: without FTG, no epistemic model either (`constraint.model` overrides)
+    "uaicrl-nda": Method("uaicrl-nda", "learned", distributional=True, model="icrl"),
 }
 
 
@@ -466,7 +467,7 @@ def build(config: TrainConfig, env) -> AlgorithmOne:
             dp_sweeps=s.dp_sweeps,
             projection=s.projection,
         ),
-        constraint=constraint_model(config, method.model),
+        constraint=constraint_model(config, config.constraint.model or method.model),
         nominal_episodes=config.loop.nominal_episodes,
         initial_multiplier=s.lagrange_init,
         ftg=ftg,
@@ -498,7 +499,10 @@ def build_continuous(config: TrainConfig, env, method: Method):
         env=env,
         method=method,
         constraint=constraint_model(
-            config, method.model, one_hot_inputs=False, use_action=config.constraint.use_action
+            config,
+            config.constraint.model or method.model,
+            one_hot_inputs=False,
+            use_action=config.constraint.use_action,
         ),
         ppo=solver_config(config, method),
         forward_updates=config.loop.forward_updates,

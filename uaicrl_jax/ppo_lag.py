@@ -49,6 +49,7 @@ class PPOConfig:
     cost_critic_hidden: tuple[int, ...] = (256, 256)
     cost_critic: str = "scalar"  # scalar (PPO-Lag) | spline | plain (DLPO)
     num_quantiles: int = 64
+    huber_kappa: float = 0.02  # quantile-Huber threshold, in the units of the (return-scaled) cost
     risk_measure: str = "expectation"
     risk_level: float = 1.0
     learning_rate: float = 3e-4
@@ -212,7 +213,7 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
             quantiles = cost_critic.apply(params.cost_critic, obs)
             next_quantiles = cost_critic.apply(params.cost_critic, next_obs)
             targets = bellman_targets(minibatch.cost, next_quantiles, minibatch.terminated, config.cost_gamma)
-            cost_loss = quantile_huber_loss(quantiles, targets)
+            cost_loss = quantile_huber_loss(quantiles, targets, config.huber_kappa)
         else:
             cost_loss = jnp.mean((cost_critic.apply(params.cost_critic, obs)[..., 0] - cost_returns) ** 2)
         total = policy_loss + config.value_coef * (reward_loss + cost_loss)

@@ -5,8 +5,11 @@ Two heads over a shared torso (two LayerNorm-ReLU layers, as the authors' critic
   fixed quantile levels tau_i = (i + 0.5) / N on [0, 1] to [b, b + a], so the quantiles never cross.
   K bins with softmax widths and heights and softplus knot derivatives, all K + 1 of them learned.
 - `PlainQuantiles` (QR-DQN): N outputs, sorted so they are quantiles.
-Trained by quantile-Huber regression (kappa = 1) on distributional Bellman targets
-c + gamma (1 - terminated) Z(s') (Dabney et al. 2018).
+Trained by quantile-Huber regression on distributional Bellman targets c + gamma (1 - terminated)
+Z(s') (Dabney et al. 2018). The Huber threshold kappa must be small against the spread of the
+returns: within |u| <= kappa the loss is quadratic and regresses expectiles, not quantiles. DLPO's
+costs are divided by the std of their discounted return, so returns spread over O(1) and the
+usual kappa = 1 (for returns of order 100) bends the tail (`PPOConfig.huber_kappa` is 0.02).
 """
 
 from __future__ import annotations
@@ -89,7 +92,7 @@ class PlainQuantiles(nn.Module):
         return jnp.sort(nn.Dense(self.num_quantiles)(Torso(self.hidden)(obs)), axis=-1)
 
 
-def quantile_huber_loss(quantiles: jax.Array, targets: jax.Array, kappa: float = 1.0) -> jax.Array:
+def quantile_huber_loss(quantiles: jax.Array, targets: jax.Array, kappa: float) -> jax.Array:
     """Mean over the batch of sum_j mean_i |tau_i - 1[u_ij < 0]| H_kappa(u_ij), u_ij = target_j - q_i.
 
     quantiles: (B, N) predicted; targets: (B, M) target samples (held fixed by the caller)."""
