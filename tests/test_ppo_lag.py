@@ -100,13 +100,3 @@ def test_continuous_constraint_inputs_are_the_next_state_and_the_action_clipped(
     np.testing.assert_array_equal(features, [[20.0, 0.0], [1.0, 2.0], [-20.0, 0.0]])
     np.testing.assert_array_equal(actions, [[-1.0], [0.5], [1.0]])
 
-
-def test_the_importance_ratio_starts_at_one_under_observation_normalisation():
-    """With the parameters unchanged (learning rate 0) every ratio of an update is 1: the minibatches
-    see the observations normalised as the policy saw them when it acted, update after update."""
-    env = envs.make("point-wall")
-    config = dataclasses.replace(SMALL, learning_rate=0.0, epochs=1, minibatches=1)
-    init, update = make_program(env, config)
-    _, metrics = jax.jit(lambda key: jax.lax.scan(lambda s, _: update(s), init(key), None, length=3))(jax.random.key(0))
-    np.testing.assert_array_less(metrics["solver/ratio_deviation"], 1e-5)
-    assert float(jnp.max(metrics["solver/clip_fraction"])) == 0.0

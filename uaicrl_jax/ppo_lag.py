@@ -4,11 +4,11 @@ One `update(state) -> (state, metrics)`: roll `rollout_steps` steps of `num_envs
 auto-reset, fit the observation statistics (and, with `normalize_returns`, scale reward and cost by
 the running std of their discounted returns, as the authors' VecNormalize), compute truncation-aware
 GAE of the reward and of the cost, run `epochs` x `minibatches` clipped-surrogate steps on
-A_r - nu A_c (standardised per minibatch; observations normalised with the statistics the policy
-acted with, which then take in the rollout), then move the multiplier nu on the rollout's mean
+A_r - nu A_c (standardised per minibatch), then move the multiplier nu on the rollout's mean
 per-step raw cost against the budget. The metrics also report the last finished training episode
 of every env (return, feasible return, true-cost violation): the paper's training curves at no
-extra rollout.
+extra rollout; `solver/ratio_deviation` (the largest |ratio - 1|) and `solver/clip_fraction` show
+how far the minibatches' importance ratios are from 1.
 
 The cost critic is a scalar value (PPO-Lag; regressed on the cost GAE returns) or N quantiles of
 the cost return Z(s) (DLPO; spline or plain head, regressed by quantile-Huber on the one-step
@@ -232,10 +232,8 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
             jax.random.split(rollout_key, config.rollout_steps),
         )  # batch fields: (T, E, ...)
         nonfinite_envs = jnp.sum(~jnp.all(jnp.isfinite(batch.next_obs), axis=(0, 2)))
-        # the update sees the observations as the policy saw them when it acted (so the importance
-        # ratio starts at 1); the statistics take in this rollout for the next one
         obs_stats = running_stats.update_stats(state.obs_stats, batch.obs)
-        norm = lambda obs: running_stats.normalize(state.obs_stats, obs)  # noqa: E731
+        norm = lambda obs: running_stats.normalize(obs_stats, obs)  # noqa: E731
         raw_cost = batch.cost
         batch = batch._replace(obs=norm(batch.obs), next_obs=norm(batch.next_obs))
         return_trace, return_stats = state.return_trace, state.return_stats
