@@ -157,10 +157,15 @@ def main(argv: list[str] | None = None) -> None:
     rows, start = [], time.perf_counter()
     for rate in args.rates:
         for setting in args.settings:
+            ceiling_start = time.perf_counter()
             ceiling = run_cell("pi-lag", setting, rate, args.seeds, runs, args.rerun)["summary"]
+            ceiling_seconds = time.perf_counter() - ceiling_start
             for method in args.methods:
                 cell_start = time.perf_counter()
-                summary = run_cell(method, setting, rate, args.seeds, runs, args.rerun)["summary"]
+                if method == "pi-lag":  # the ceiling's cell, trained once even with --rerun
+                    summary, cell_start = ceiling, cell_start - ceiling_seconds
+                else:
+                    summary = run_cell(method, setting, rate, args.seeds, runs, args.rerun)["summary"]
                 paper = PAPER.get((method, rate), ((None, None),) * 3)[setting - 1]
                 rows.append(
                     {
