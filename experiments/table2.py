@@ -157,15 +157,14 @@ def main(argv: list[str] | None = None) -> None:
     rows, start = [], time.perf_counter()
     for rate in args.rates:
         for setting in args.settings:
-            ceiling_start = time.perf_counter()
-            ceiling = run_cell("pi-lag", setting, rate, args.seeds, runs, args.rerun)["summary"]
-            ceiling_seconds = time.perf_counter() - ceiling_start
-            for method in args.methods:
+            summaries, seconds = {}, {}
+            for method in dict.fromkeys(["pi-lag", *args.methods]):  # pi-lag is the ceiling: each cell once
                 cell_start = time.perf_counter()
-                if method == "pi-lag":  # the ceiling's cell, trained once even with --rerun
-                    summary, cell_start = ceiling, cell_start - ceiling_seconds
-                else:
-                    summary = run_cell(method, setting, rate, args.seeds, runs, args.rerun)["summary"]
+                summaries[method] = run_cell(method, setting, rate, args.seeds, runs, args.rerun)["summary"]
+                seconds[method] = round(time.perf_counter() - cell_start, 1)
+            ceiling = summaries["pi-lag"]
+            for method in args.methods:
+                summary = summaries[method]
                 paper = PAPER.get((method, rate), ((None, None),) * 3)[setting - 1]
                 rows.append(
                     {
@@ -178,7 +177,7 @@ def main(argv: list[str] | None = None) -> None:
                         "paper_violation_rate": paper[1],
                         "gap_to_pi_lag_feasible_reward": ceiling["feasible_reward"]["mean"]
                         - summary["feasible_reward"]["mean"],
-                        "seconds": round(time.perf_counter() - cell_start, 1),
+                        "seconds": seconds[method],
                     }
                 )
                 print(

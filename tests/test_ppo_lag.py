@@ -99,4 +99,3 @@ def test_continuous_constraint_inputs_are_the_next_state_and_the_action_clipped(
                                               jnp.array([[30.0, 0.0], [1.0, 2.0], [-30.0, 0.0]]))  # fmt: skip
     np.testing.assert_array_equal(features, [[20.0, 0.0], [1.0, 2.0], [-20.0, 0.0]])
     np.testing.assert_array_equal(actions, [[-1.0], [0.5], [1.0]])
-

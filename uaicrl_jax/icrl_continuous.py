@@ -85,7 +85,7 @@ class ContinuousProgram(AlgorithmOne):
     def forward(self, solver_state, constraint_params: Any, params: DynamicParams):
         """`forward_updates` PPO updates; the metrics of the last one (its training-episode curves
         renamed forward/*, since train/* are the nominal episodes of the loop)."""
-        update, budget = self.solver[1], params.solver.budget if self.expert_budget else None
+        update, budget = self.solver[1], params.solver.budget if self.budget_from_expert else None
         solver_state, history = jax.lax.scan(
             lambda state, _: update(state, constraint_params, budget), solver_state, None, length=self.forward_updates
         )
@@ -119,6 +119,11 @@ class ContinuousProgram(AlgorithmOne):
         act = ppo_lag.act_stochastic(self.env, self.ppo, solver_state)
         return rollout_episodes(self.env, act, key, self.nominal_episodes, self.env.horizon)
 
+    @property
+    def budget_from_expert(self) -> bool:
+        """`expert_budget` applies to a learned cost; otherwise the PPO config's own budget stands."""
+        return self.expert_budget and self.method.cost_source == "learned"
+
     def expert_step_cost(self, constraint_params: Any, expert: ConstraintBatch) -> jax.Array:
         """The demonstrations' mean per-step learned cost."""
         cost = self.constraint.cost(constraint_params, expert.obs, expert.action)
@@ -129,7 +134,7 @@ class ContinuousProgram(AlgorithmOne):
         rollout's mean per-step cost, is the same statistic of the demonstrations under the learned
         cost: the policy may pay as much cost per step as the expert. (The multiplier of the paper's
         1e-8 against a sigmoid cost that is never 0 can only rise.)"""
-        if not self.expert_budget or self.method.cost_source != "learned":
+        if not self.budget_from_expert:
             return params
         budget = self.expert_step_cost(constraint_params, expert)
         return params.replace(solver=params.solver.replace(budget=budget))
