@@ -2,11 +2,11 @@ import os
 
 import pytest
 
-# One thread per op (two pytest workers share the two cores), and XLA's CPU backend without LLVM's
-# optimisations: the tests' time is mostly compiles (MJX steps inlined into whole programs), and on
-# the 2-core machine this took pytest in `.ci/run` from 28.3 to 22.4 minutes (session 11). Runs
-# outside the tests keep XLA's defaults.
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false --xla_backend_optimization_level=0")
+# One thread per op: two pytest workers share the two cores. XLA keeps its default optimisation
+# level: without LLVM's optimisations the MuJoCo programs compile no faster on jax 0.10.2 (UAICRL
+# on Biased Pendulum: 223 s at level 0, 233 s at the default) and the Gridworld runs run 3x slower
+# (the default UAICRL run of tests/test_learning.py: 340 s against 135 s).
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
 
 
 @pytest.fixture(autouse=True)

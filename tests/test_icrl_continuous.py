@@ -140,22 +140,30 @@ def reference_expert(task: str, path):
     return experts.save(path, arrays, experts.episode_meta(env, per_episode, 0, "published demonstration"))
 
 
-@pytest.mark.parametrize("task", list(ICRL_LOOP))
+# UAICRL's whole program compiles in 4-10 minutes per contact task on 2 cores: in CI two tasks of
+# different physics (RK4 without contacts; contacts) compile and run it, the three others are traced
+# and lowered to XLA (below), and their full runs are kept for `pytest -m slow`. Every task's step
+# compiles and runs in tests/test_mujoco_tasks.py.
+LOWERED_ONLY = ("blocked-ant", "blocked-walker", "blocked-swimmer")
+TINY_UAICRL = ["--method", "uaicrl", "--seeds", "1", "--iterations", "2", *TINY_PPO,
+               "--set", "loop.forward_updates=1", "--set", "loop.nominal_episodes=1", "--set", "loop.eval_episodes=1",
+               "--set", "expert.episodes=1", "--set", "ftg.generated=1", "--set", "ftg.hidden=16,16",
+               "--set", "ftg.expert_steps=3", "--set", "ftg.nominal_steps=2", "--set", "ftg.sampled_actions=4",
+               "--set", "ftg.candidates=8", "--set", "loop.iterations_per_call=2",
+               "--set", "env.time_limit=40"]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "task", [pytest.param(t, marks=pytest.mark.slow) if t in LOWERED_ONLY else t for t in ICRL_LOOP]
+)
 def test_uaicrl_runs_on_each_mujoco_task(task, tmp_path):
     """UAICRL, the method that uses every part (DLPO, MC-dropout constraint, continuous FTG), for two
-    iterations of a tiny layout on each of the five tasks, from the task's published demonstration.
+    iterations of a tiny layout on each task, from the task's published demonstration.
     Episodes are cut at 40 steps (`env.time_limit`): the CPU steps the sampled, generated and
     evaluation episodes one env at a time, so their length is most of the run's time after compiling."""
     expert = reference_expert(task, tmp_path / "expert.npz")
     out = tmp_path / "run"
-    tiny = ["--set", "loop.forward_updates=1", "--set", "loop.nominal_episodes=1", "--set", "loop.eval_episodes=1",
-            "--set", "expert.episodes=1", "--set", "ftg.generated=1", "--set", "ftg.hidden=16,16",
-            "--set", "ftg.expert_steps=3", "--set", "ftg.nominal_steps=2", "--set", "ftg.sampled_actions=4",
-            "--set", "ftg.candidates=8", "--set", "loop.iterations_per_call=2",
-            "--set", "env.time_limit=40"]  # fmt: skip
-    argv = ["train", "--env", task, "--method", "uaicrl", "--expert", str(expert), "--seeds", "1",
-            "--iterations", "2", "--out", str(out), *TINY_PPO, *tiny]  # fmt: skip
-    assert main(argv) == 0
+    assert main(["train", "--env", task, "--expert", str(expert), "--out", str(out), *TINY_UAICRL]) == 0
     with open(out / "metrics.csv") as file:
         rows = list(csv.DictReader(file))
     assert [r["iteration"] for r in rows] == ["1", "2"]
@@ -165,6 +173,38 @@ def test_uaicrl_runs_on_each_mujoco_task(task, tmp_path):
     results = json.loads((out / "results.json").read_text())
     assert results["options"]["horizon"] == 40
     assert results["env"] == task and 0.0 <= results["summary"]["violation_rate"]["mean"] <= 1.0
+
+
+@pytest.mark.parametrize("task", LOWERED_ONLY)
+def test_uaicrl_program_lowers_on_each_contact_task(task, tmp_path):
+    """The run's three programs (init, two iterations, the final solve and evaluation) traced and
+    lowered to XLA on the task, as `uaicrl train` builds them: every shape, dtype and preset of our
+    code meets the task's layout; only XLA's compile and the execution are left out."""
+    import jax
+
+    from uaicrl_jax import experts, icrl
+    from uaicrl_jax.runner import cli, train
+
+    expert_file = reference_expert(task, tmp_path / "expert.npz")
+    args = cli.build_parser().parse_args(["train", "--env", task, "--expert", str(expert_file), *TINY_UAICRL])
+    config = cli.train_config(args)
+    env = train.make_env(config)
+    config = icrl.resolved(config, env)
+    arrays, _, _ = experts.load_or_make(env, config.expert.path, config.expert.episodes, config.expert.seed)
+    expert, program = experts.to_batch(env, arrays), train.build_program(config, env, arrays)
+    params = icrl.dynamic_params(config)
+    keys = train.seed_keys([0])
+    init = jax.jit(jax.vmap(program.init, in_axes=(0, None))).lower(keys, expert)
+    states = init.out_info
+    chunk = jax.jit(program.chunk(2)).lower(states, params, expert)
+    _, metrics = chunk.out_info
+    assert metrics["constraint/mutual_information_nominal"].shape == (1, 2)
+    assert metrics["train/length"].shape == (1, 2)
+    final = jax.eval_shape(
+        jax.vmap(lambda s: program.final_solve(s, program.with_budget(params, s.constraint_params, expert))), states
+    )
+    episodes = jax.jit(jax.vmap(lambda s, k: program.evaluate(s, k, 1, 0.0))).lower(final, keys).out_info
+    assert {"violation_rate", "feasible_reward"} <= set(episodes) and episodes["violation_rate"].shape == (1, 1)
 
 
 @POINT_WALL_EXPERT

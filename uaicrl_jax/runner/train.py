@@ -153,6 +153,17 @@ def seed_summary(values: list[float]) -> dict[str, float]:
     return {"mean": float(np.mean(values)), "std": float(np.std(values))}
 
 
+def build_program(config: TrainConfig, env, expert_arrays: dict[str, np.ndarray]) -> icrl.AlgorithmOne:
+    """The run's compiled-loop description; continuous FTG's expert flow is fitted to the raw demonstrations."""
+    program = icrl.build(config, env)
+    return program.with_expert(expert_arrays) if hasattr(program, "with_expert") else program
+
+
+def seed_keys(seeds: list[int]) -> jax.Array:
+    """(seeds, 2) each seed's root key."""
+    return jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
+
+
 def train(
     config: TrainConfig,
     log: Callable[[str], None] = print,
@@ -179,13 +190,10 @@ def run(
         env, config.expert.path, config.expert.episodes, config.expert.seed
     )
     expert_batch = experts.to_batch(env, expert_arrays)
-    program = icrl.build(config, env)
-    if hasattr(program, "with_expert"):  # continuous FTG fits its expert flow to the raw demonstrations
-        program = program.with_expert(expert_arrays)
+    program = build_program(config, env, expert_arrays)
     params = icrl.dynamic_params(config)
     seeds = list(config.seeds)
-    seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-    states = jax.vmap(program.init, in_axes=(0, None))(seed_keys, expert_batch)
+    states = jax.jit(jax.vmap(program.init, in_axes=(0, None)))(seed_keys(seeds), expert_batch)
 
     progress = driver.Progress(states, 0)
     if config.resume:
