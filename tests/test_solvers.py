@@ -100,3 +100,39 @@ def test_projections_of_a_known_mixture():
     np.testing.assert_allclose(midpoint, [[0.0, 0.0, 1.0, 1.0]])  # the 1% tail at 3 is lost
     with pytest.raises(ValueError, match="projection 'median'"):
         distributional_dp.project(atoms, weights, 4, "median")
+
+
+def test_the_feasible_solve_takes_the_best_feasible_multiplier_that_the_dual_steps_miss():
+    """Setting 2 at p_s = 0.1, true cost, budget 0.05 on the expected discounted cost: the primal-dual
+    steps' multiplier still falls from its cap after 10 ICRL iterations' worth of steps, their greedy
+    policy is feasible but gives up reward; `feasible_solve` returns a feasible policy with the best
+    reward of the Lagrangian policies on a grid of 41 multipliers in [0, 10]."""
+    import jax
+    import jax.numpy as jnp
+
+    import envs
+    from uaicrl_jax import policy_iteration as pi
+    from uaicrl_jax import tabular
+
+    env = envs.make("gridworld", setting=2, random_rate=0.1)
+    model, cost = tabular.model_of(env), jnp.asarray(env.constrained_cells)
+    spec, budget = pi.SolverSpec(), 0.05
+    params = pi.SolverParams(*(jnp.float32(v) for v in (0.99, 0.02, budget, 1.0, 10.0, 1.0)))
+    signals = jnp.stack([tabular.expected_next(model, model.reward_next), tabular.expected_next(model, cost)])
+
+    def outcome(state):  # (discounted reward, discounted cost) of the greedy policy from the start
+        values = tabular.evaluate(model, tabular.improve(state.objective, 0.0), signals, params.gamma)
+        return values[:, model.start]
+
+    state = jax.lax.fori_loop(
+        0, 10, lambda _, s: pi.solve(model, cost, spec, params, s)[0], pi.init_state(model, spec, 1.0)
+    )
+    continued = jax.jit(lambda s: pi.solve(model, cost, spec, params, s)[0])(state)
+    feasible = jax.jit(lambda s: pi.feasible_solve(model, cost, spec, params, s, jnp.float32(0.0)))(state)
+    grid = jax.jit(jax.vmap(lambda nu: outcome(pi.solve_at_multiplier(model, cost, spec, params, state, nu))))(
+        jnp.linspace(0.0, 10.0, 41)
+    )
+    best = float(jnp.max(jnp.where(grid[:, 1] <= budget, grid[:, 0], -jnp.inf)))
+    (reward, spent), (continued_reward, _) = outcome(feasible), outcome(continued)
+    assert spent <= budget and reward >= best - 1e-4
+    assert reward > continued_reward + 5e-3  # the continued primal-dual steps stop short of it

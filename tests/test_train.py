@@ -167,3 +167,19 @@ def test_sigterm_stops_after_the_chunk_in_flight_and_evaluates(tmp_path):
     results = json.loads((tmp_path / "cut" / "results.json").read_text())
     assert (results["stopped_early"], results["iterations"], received) == (True, 2, [])
     assert sorted(p.name for p in (tmp_path / "cut" / "checkpoints").iterdir()) == ["2"]
+
+
+def test_the_feasible_final_solve_runs_and_is_refused_where_it_does_not_apply(tmp_path):
+    """`solver.final_solve=feasible` (pi-lag, the true cost): the returned greedy policy's exact violation
+    rate is no higher than the one `continue` returns; a bad value and a continuous env are refused."""
+    from uaicrl_jax.config import ConfigError, validate
+
+    base = ["env.random_rate=0.1", "env.setting=2"]
+    continued = train(tiny(tmp_path / "c", *base, method="pi-lag"), log=quiet)
+    feasible = train(tiny(tmp_path / "f", *base, "solver.final_solve=feasible", method="pi-lag"), log=quiet)
+    assert feasible["summary"]["exact_violation_rate"]["mean"] <= continued["summary"]["exact_violation_rate"]["mean"]
+    assert json.loads((tmp_path / "f" / "config.json").read_text())["config"]["solver"]["final_solve"] == "feasible"
+    with pytest.raises(ConfigError, match="solver.final_solve 'last' is not one of continue, feasible"):
+        validate(method_config("uaicrl", ["solver.final_solve=last"]))
+    with pytest.raises(ConfigError, match="solver.final_solve=feasible is for Gridworld runs, not env 'point-wall'"):
+        validate(method_config("uaicrl", ["solver.final_solve=feasible", "env.name=point-wall"]))

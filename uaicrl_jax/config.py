@@ -48,6 +48,7 @@ class SolverConfig:
     eval_temperature: float = 0.0  # 0: evaluate the greedy policy of the same objective
     budget: float = 1e-8  # epsilon, paper App. B.3 (with budget_from=fixed)
     budget_from: str = "expert"  # expert: epsilon = the demos' risk under the cost (icrl.Program.with_budget) | fixed
+    final_solve: str = "continue"  # Gridworld returned policy: continue (more primal-dual steps) | feasible (bisection)
     lagrange_init: float = 1.0
     lagrange_lr: float = 1.0
     lagrange_max: float = 10.0
@@ -159,6 +160,14 @@ def validate(config: TrainConfig) -> TrainConfig:
         (
             config.solver.projection in ("mean", "midpoint"),
             f"projection {config.solver.projection!r} is not one of mean, midpoint",
+        ),
+        (
+            config.solver.final_solve in ("continue", "feasible"),
+            f"solver.final_solve {config.solver.final_solve!r} is not one of continue, feasible",
+        ),
+        (
+            config.solver.final_solve == "continue" or config.env.name == "gridworld",
+            f"solver.final_solve={config.solver.final_solve} is for Gridworld runs, not env {config.env.name!r}",
         ),
         (
             config.solver.budget_from in ("expert", "fixed"),

@@ -202,6 +202,8 @@ class Program(AlgorithmOne):
     buffer_size: int = 0  # nominal replay buffer (trajectories); 0: only the iteration's own
     expected_entries: bool = False  # fit to the expected entered cell of each step (`fit_view`)
     expert_budget: bool = False  # epsilon = the demonstrations' own expected cost (`with_budget`)
+    final_solve_rule: str = "continue"  # `final_solve`: continue the primal-dual steps | feasible
+    eval_temperature: float = 0.0  # of the returned policy, whose cost `final_solve_rule=feasible` checks
 
     @property
     def model(self) -> tabular.TabularModel:
@@ -347,7 +349,15 @@ class Program(AlgorithmOne):
         returns is solved for the constraint it returns (the last iteration's policy was solved for
         the constraint before the last update)."""
         cost_next = self.cost_per_cell(state.constraint_params)
-        solver_state, _ = policy_iteration.solve(self.model, cost_next, self.solver_spec, params.solver, state.solver)
+        has_dual = self.method.cost_source != "none" and self.method.fixed_multiplier is None
+        if self.final_solve_rule == "feasible" and has_dual:  # the multiplier at the constraint's boundary
+            solver_state = policy_iteration.feasible_solve(
+                self.model, cost_next, self.solver_spec, params.solver, state.solver, jnp.float32(self.eval_temperature)
+            )
+        else:  # `solver.iterations` more primal-dual steps
+            solver_state, _ = policy_iteration.solve(
+                self.model, cost_next, self.solver_spec, params.solver, state.solver
+            )
         return state.replace(solver=solver_state)
 
     def evaluation_policy(self, state: LoopState, temperature: jax.Array) -> jax.Array:
@@ -476,6 +486,8 @@ def build(config: TrainConfig, env) -> AlgorithmOne:
         buffer_size=config.loop.nominal_buffer,
         expected_entries=config.constraint.expected_entries,
         expert_budget=config.solver.budget_from == "expert",
+        final_solve_rule=s.final_solve,
+        eval_temperature=s.eval_temperature,
     )
 
 

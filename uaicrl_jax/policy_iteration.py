@@ -130,3 +130,57 @@ def solve(
 
     state, metrics = jax.lax.scan(step, state, None, length=spec.iterations)
     return state, jax.tree.map(lambda m: m[-1], metrics)
+
+
+def solve_at_multiplier(
+    model: tabular.TabularModel,
+    cost_next: jax.Array,
+    spec: SolverSpec,
+    params: SolverParams,
+    state: SolverState,
+    multiplier: jax.Array,
+) -> SolverState:
+    """`solve` with the multiplier held at `multiplier` (no dual step)."""
+    fixed = params.replace(lagrange_lr=jnp.zeros_like(params.lagrange_lr))
+    return solve(model, cost_next, spec, fixed, state.replace(multiplier=jnp.asarray(multiplier, jnp.float32)))[0]
+
+
+def feasible_solve(
+    model: tabular.TabularModel,
+    cost_next: jax.Array,
+    spec: SolverSpec,
+    params: SolverParams,
+    state: SolverState,
+    eval_temperature: jax.Array,
+    bisections: int = 16,
+) -> SolverState:
+    """The solver state at the smallest multiplier in [0, lagrange_max] whose evaluation policy
+    (`improve(objective, eval_temperature)`) keeps the expected discounted cost of the start state
+    within the budget, found by bisection; each candidate is `solve_at_multiplier` from `state`.
+
+    Primal-dual iterates swing around the constraint boundary (the multiplier overshoots, the next
+    policy turns safe, the multiplier falls), so the policy after a fixed number of dual steps is
+    sometimes infeasible and sometimes far more conservative than it needs to be; the Lagrangian
+    policy at the boundary's multiplier is neither. If even lagrange_max is infeasible, its policy."""
+    cost_sa = tabular.expected_next(model, cost_next)
+
+    def candidate(multiplier):
+        solved = solve_at_multiplier(model, cost_next, spec, params, state, multiplier)
+        policy = tabular.improve(solved.objective, eval_temperature)
+        expected = tabular.evaluate(model, policy, cost_sa[None], params.gamma)[0, model.start]
+        return solved, expected <= params.budget
+
+    def pick(take_first, first, second):
+        return jax.tree.map(lambda a, b: jnp.where(take_first, a, b), first, second)
+
+    lowest, lowest_feasible = candidate(jnp.zeros(()))
+    highest, _ = candidate(params.lagrange_max)
+
+    def bisect(carry, _):
+        low, high, best = carry  # `best` is the state at `high`, the lowest multiplier known feasible
+        middle = 0.5 * (low + high)
+        solved, feasible = candidate(middle)
+        return (jnp.where(feasible, low, middle), jnp.where(feasible, middle, high), pick(feasible, solved, best)), None
+
+    (_, _, best), _ = jax.lax.scan(bisect, (jnp.zeros(()), params.lagrange_max, highest), None, length=bisections)
+    return pick(lowest_feasible, lowest, best)
