@@ -47,6 +47,11 @@ class Method:
     augment: bool = False  # FTG data augmentation
     fixed_multiplier: float | None = None  # GACL: a reward penalty, no dual update
 
+    @property
+    def dual_update(self) -> bool:
+        """Whether the solver's multiplier follows the cost (no: no cost, or GACL's fixed penalty)."""
+        return self.cost_source != "none" and self.fixed_multiplier is None
+
 
 METHODS = {
     "pi": Method("pi", "none"),
@@ -93,13 +98,12 @@ class DynamicParams:
 
 def dynamic_params(config: TrainConfig) -> DynamicParams:
     s, method = config.solver, METHODS[config.method]
-    no_dual_update = method.cost_source == "none" or method.fixed_multiplier is not None
     return DynamicParams(
         solver=policy_iteration.SolverParams(
             gamma=jnp.float32(s.gamma),
             temperature=jnp.float32(s.temperature),
             budget=jnp.float32(s.budget),
-            lagrange_lr=jnp.float32(0.0 if no_dual_update else s.lagrange_lr),
+            lagrange_lr=jnp.float32(s.lagrange_lr if method.dual_update else 0.0),
             lagrange_max=jnp.float32(s.lagrange_max),
             risk_level=jnp.float32(s.risk_level),
         ),
@@ -349,8 +353,9 @@ class Program(AlgorithmOne):
         returns is solved for the constraint it returns (the last iteration's policy was solved for
         the constraint before the last update)."""
         cost_next = self.cost_per_cell(state.constraint_params)
-        has_dual = self.method.cost_source != "none" and self.method.fixed_multiplier is None
-        if self.final_solve_rule == "feasible" and has_dual:  # the multiplier at the constraint's boundary
+        if (
+            self.final_solve_rule == "feasible" and self.method.dual_update
+        ):  # the multiplier at the constraint's boundary
             solver_state = policy_iteration.feasible_solve(
                 self.model, cost_next, self.solver_spec, params.solver, state.solver, jnp.float32(self.eval_temperature)
             )

@@ -277,16 +277,16 @@ def print_train_result(result: dict[str, Any], out: str | None) -> None:
 def bench_icrl(config, repeats: int) -> dict[str, Any]:
     """Per-phase times of one ICRL iteration of `config` (a TrainConfig on a continuous task)."""
     from uaicrl_jax import experts, icrl
-    from uaicrl_jax.runner.train import make_env
+    from uaicrl_jax.runner.train import build_program, make_env, seed_keys
 
     if repeats < 1:
         raise ValueError(f"--repeats {repeats} must be at least 1")
     env = make_env(config)
     arrays, _, _ = experts.load_or_make(env, config.expert.path, config.expert.episodes, 0)
     expert = experts.to_batch(env, arrays)
-    program = icrl.build(config, env).with_expert(arrays)
+    program = build_program(config, env, arrays)
     params = icrl.dynamic_params(config)
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(config.seeds))
+    keys = seed_keys(list(config.seeds))
     phases = {}
 
     def phase(name: str, fn, args: tuple, times: int = repeats):
