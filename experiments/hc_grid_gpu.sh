@@ -10,12 +10,12 @@
 # (PPO-Lag preset, 4 seeds, best seed, feasible episodes only; files, runs and logs in the tar's
 # experts/); REMAKE_EXPERT=1 adds blocked-halfcheetah, and the grid then learns from the remade file
 # rather than experts/blocked-halfcheetah-0.1.npz. An expert training still running or stopped short
-# (Ant's takes about 28 minutes, more than one session's device time) comes back with its checkpoints
+# (Ant's takes about 28 minutes) comes back with its checkpoints
 # in OUT_DIR/expert_runs.tar.gz; with CARRIED=FILE (that tar, carried in the repository to a later
 # machine) `start` puts the runs back first, and make_experts.sh resumes them.
 # With MAX_SECONDS=S, each method stops cleanly after the first chunk that ends past S seconds and is
-# evaluated there (results.json says `stopped_early` and how many iterations ran): set it to what
-# is left of a session's device time, so that a run cut by the lease still has its evaluation.
+# evaluated there (results.json says `stopped_early` and how many iterations ran): set it below the
+# time the machine stays available, so that a run cut short still has its evaluation.
 # The probe times each pairing and keeps the one with the least 120 x (ms per step) + 4 x (compile s): a
 # UAICRL iteration is about 2,400 sequential env steps, mostly of small batches (50 iterations: 120,000
 # steps), and its program compiles about four env steps (sampling, generation, forward, evaluation).
