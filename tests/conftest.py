@@ -1,4 +1,6 @@
 import os
+import shutil
+import tempfile
 
 import pytest
 
@@ -7,6 +9,22 @@ import pytest
 # on Biased Pendulum: 223 s at level 0, 233 s at the default) and the Gridworld runs run 3x slower
 # (the default UAICRL run of tests/test_learning.py: 340 s against 135 s).
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+
+
+def pytest_configure(config):
+    """One persistent XLA compilation cache for the whole session, empty at its start: tests that build
+    the same program again (a rerun, a resume, a subprocess, the other worker) load it instead of
+    compiling it. The xdist workers and the tests' subprocesses inherit the folder from this process."""
+    if hasattr(config, "workerinput") or "JAX_COMPILATION_CACHE_DIR" in os.environ:
+        return
+    config.jax_cache_dir = tempfile.mkdtemp(prefix="uaicrl-test-xla-cache-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = config.jax_cache_dir
+
+
+def pytest_unconfigure(config):
+    if hasattr(config, "jax_cache_dir"):
+        shutil.rmtree(config.jax_cache_dir, ignore_errors=True)
+        del os.environ["JAX_COMPILATION_CACHE_DIR"]
 
 
 @pytest.fixture(autouse=True)

@@ -17,9 +17,13 @@ from uaicrl_jax.rollout import rollout_episodes
 
 SMALL = PPOConfig(
     num_envs=16, rollout_steps=64, epochs=4, minibatches=4, policy_hidden=(32, 32), critic_hidden=(32, 32),
-    cost_critic_hidden=(32, 32), num_quantiles=16, learning_rate=1e-3, multiplier_init=0.5, multiplier_lr=1.0,
+    cost_critic_hidden=(32, 32), num_quantiles=16, learning_rate=1e-3, multiplier_init=0.5, multiplier_lr=0.5,
     normalize_returns=False,  # O(1) rewards; the return scaling is tested on its own below
 )  # fmt: skip
+# multiplier_lr: with the budget 0 the multiplier never falls, and at 1.0 it reached 8-18 within the
+# 300 updates and the reward's share of the advantage fell to ~1/nu: in one of nine PPO-Lag runs tried
+# (3 and 6 seeds vmapped) the policy was still learning to run at the end (deterministic return 17).
+# At 0.5 the nine runs returned 26-33 (PPO-Lag) and 32-33 (DLPO), none violating.
 SOLVERS = {
     "ppo": dataclasses.replace(SMALL, multiplier_init=0.0, multiplier_lr=0.0),  # the multiplier stays 0
     "ppo-lag": SMALL,
