@@ -120,3 +120,4 @@ def test_mc_dropout_mutual_information_is_larger_off_the_data():
     unseen = batch_of([[5, 5, 5, 5]], length=4)
     assert float(model.mutual_information(params, unseen)) > 2 * float(model.mutual_information(params, seen))
     assert np.isfinite(metrics["constraint/mutual_information_nominal"])
+    assert 0.0 < float(metrics["constraint/entropy_term_share"]) < 1.0  # alpha H's part of Eq. 8

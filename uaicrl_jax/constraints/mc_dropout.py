@@ -80,10 +80,15 @@ class MCDropoutConstraint(ICRLConstraint):
             return objective, (expert_ll, nominal_ll, entropy)
 
         objectives, (expert_ll, nominal_ll, entropy) = jax.vmap(member_objective)(p_expert, p_nominal)
+        entropy_term = self.entropy_coeff * entropy
         metrics = {
             "constraint/expert_loglik": jnp.mean(expert_ll),
             "constraint/nominal_loglik": jnp.mean(nominal_ll),
             "constraint/member_entropy": jnp.mean(entropy),
+            # alpha H against the likelihood terms: how much of Eq. 8 the epistemic term is
+            "constraint/entropy_term_share": jnp.mean(
+                entropy_term / (jnp.abs(expert_ll) + jnp.abs(nominal_ll) + entropy_term + 1e-8)
+            ),
         }
         return -jnp.mean(objectives), metrics
 
