@@ -145,6 +145,9 @@ def test_nan_stops_the_run_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
     assert sorted(p.name for p in (tmp_path / "nan" / "checkpoints").iterdir()) == ["2"]
     assert not (tmp_path / "nan" / "results.json").exists()
     assert (tmp_path / "nan" / "nonfinite_chunk.csv").is_file()  # the failed chunk's metrics, to diagnose
+    with pytest.raises(TrainingError, match="no checkpoint was written: the first chunk failed"):  # none to keep
+        train(tiny(tmp_path / "nan-first", "loop.iterations_per_call=4"), log=quiet)
+    assert not any((tmp_path / "nan-first" / "checkpoints").glob("*"))
 
 
 def test_sigterm_stops_after_the_chunk_in_flight_and_evaluates(tmp_path):

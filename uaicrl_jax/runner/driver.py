@@ -156,10 +156,14 @@ def run_chunks(
                 MetricsCSV(out / "nonfinite_chunk.csv").append(progress.done + 1, seeds, chunk_metrics)
                 found = [f"metrics {', '.join(bad_metrics[:5])}" if bad_metrics else "",
                          f"state {', '.join(bad_states[:5])}" if bad_states else ""]  # fmt: skip
+                kept = (
+                    f"the last good checkpoint (iteration {progress.done}) is kept in {out / 'checkpoints'}"
+                    if progress.done
+                    else "no checkpoint was written: the first chunk failed"
+                )
                 raise TrainingError(
                     f"non-finite values in iterations {progress.done + 1}-{progress.done + length}: "
-                    f"{'; '.join(f for f in found if f)}; the last good checkpoint (iteration {progress.done}) "
-                    f"is kept in {out / 'checkpoints'}"
+                    f"{'; '.join(f for f in found if f)}; {kept}"
                 )
             progress.states = new_states
             metrics_csv.append(progress.done + 1, seeds, chunk_metrics)
