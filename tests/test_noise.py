@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import envs
+from envs import gridworld
 from uaicrl_jax import exact, experts, icrl, metrics, rollout, tabular
 from uaicrl_jax.config import method_config
 from uaicrl_jax.runner.train import run, train
@@ -64,6 +65,35 @@ def test_optimal_policy_reaches_the_optimum_and_no_policy_beats_it(tmp_path):
     assert 0.3 < best < 1.0  # noise makes the constrained centre cell a risk on every path
     deterministic = small_env(tmp_path, rate=0.0)
     assert float(exact.optimal_feasible_reward(tabular.model_of(deterministic), cost, 6)) == pytest.approx(1.0)
+
+
+def shortest_feasible_path(grid) -> int:
+    """Moves from start to goal by breadth-first search over the 8 moves, never entering an X."""
+    blocked, frontier, steps = set(grid.constrained), {grid.start}, 0
+    seen = set(frontier)
+    while grid.goal not in frontier:
+        frontier = {
+            (r + dr, c + dc)
+            for r, c in frontier
+            for dr, dc in gridworld.MOVES.tolist()
+            if 0 <= r + dr < grid.height and 0 <= c + dc < grid.width and (r + dr, c + dc) not in blocked
+        } - seen
+        seen |= frontier
+        steps += 1
+    return steps
+
+
+@pytest.mark.parametrize("setting", [1, 2, 3])
+def test_the_expert_takes_a_shortest_feasible_path_instead_of_wandering_among_tied_actions(setting):
+    # without noise every path that reaches the goal within the horizon is optimal; a policy uniform
+    # over those ties wanders (setting 1: 48 steps on average against the 12 of the shortest path)
+    env = envs.make("gridworld", setting=setting, random_rate=0.0)
+    act = rollout.tabular_action_fn(env, experts.solve_expert_policy(env))
+    traj = rollout.rollout_episodes(env, act, jax.random.PRNGKey(0), 10, env.horizon)
+    assert np.all(
+        np.asarray(traj.valid).sum(axis=1) == shortest_feasible_path(gridworld.parse_map(gridworld.PAPER_MAPS[setting]))
+    )
+    assert np.all(np.asarray(traj.cost).sum(axis=1) == 0)
 
 
 def test_default_expert_is_optimal_where_the_lagrangian_one_never_reached_the_goal():

@@ -22,6 +22,8 @@ import jax.numpy as jnp
 
 from uaicrl_jax.tabular import TabularModel
 
+TIE_DISCOUNT = 0.99  # the tie-break of `optimal_policy`: sooner is better (the solver's default gamma)
+
 
 def _entry_q(model: TabularModel, true_cost: jax.Array, future: jax.Array, goal_value, violation_value) -> jax.Array:
     """(S, A) expected value of the next cell: goal_value at the goal, violation_value (None: the
@@ -55,15 +57,27 @@ def policy_outcomes(model: TabularModel, true_cost: jax.Array, policy: jax.Array
 
 
 def _optimal(model: TabularModel, true_cost: jax.Array, horizon: int) -> tuple[jax.Array, jax.Array]:
-    """The optimal feasible rewards (S,) with `horizon` steps left, and (horizon, S, A) greedy policies
-    (uniform over ties), entry t for step t."""
+    """The optimal feasible rewards (S,) with `horizon` steps left, and (horizon, S, A) greedy policies,
+    entry t for step t.
 
-    def step(feasible, _):
+    Many actions tie on the feasible reward (far from the constraint, with steps to spare, any move
+    still reaches the goal in time), and a policy uniform over them wanders for most of the horizon.
+    Ties are broken lexicographically by the discounted feasible reward
+    D_k(s) = E_pi [TIE_DISCOUNT (1 if s' is the goal, 0 if constrained, else D_{k-1}(s'))], so the
+    policy is optimal on F and, among the optimal ones, reaches the goal soonest (uniform over what
+    still ties)."""
+
+    def step(values, _):
+        feasible, discounted = values
         q = _entry_q(model, true_cost, feasible, 1.0, 0.0)
-        best = q >= jnp.max(q, axis=-1, keepdims=True) - 1e-6
-        return jnp.max(q, axis=-1), best / jnp.sum(best, axis=-1, keepdims=True)
+        optimal = q >= jnp.max(q, axis=-1, keepdims=True) - 1e-6
+        q_soon = jnp.where(optimal, TIE_DISCOUNT * _entry_q(model, true_cost, discounted, 1.0, 0.0), -1.0)
+        best = q_soon >= jnp.max(q_soon, axis=-1, keepdims=True) - 1e-9
+        policy = best / jnp.sum(best, axis=-1, keepdims=True)
+        return (jnp.max(q, axis=-1), jnp.max(q_soon, axis=-1)), policy
 
-    feasible, policies = jax.lax.scan(step, jnp.zeros(model.num_states), None, length=horizon)
+    zeros = jnp.zeros(model.num_states)
+    (feasible, _), policies = jax.lax.scan(step, (zeros, zeros), None, length=horizon)
     return feasible, policies[::-1]
 
 

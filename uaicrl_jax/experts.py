@@ -20,7 +20,7 @@ from uaicrl_jax import __version__, exact, metrics, rollout, tabular
 from uaicrl_jax.constraints.base import ConstraintBatch
 
 EXPERT_SOLVER = "optimal (exact dynamic programming of the feasible reward, true constraint)"
-EXPERT_MAKER = "opt1"  # in the cache's file names: bump when the default demonstrations change
+EXPERT_MAKER = "opt2"  # in the cache's file names: bump when the default demonstrations change
 
 
 class ExpertDataError(ValueError):
