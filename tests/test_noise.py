@@ -86,7 +86,7 @@ def shortest_feasible_path(grid) -> int:
 @pytest.mark.parametrize("setting", [1, 2, 3])
 def test_the_expert_takes_a_shortest_feasible_path_instead_of_wandering_among_tied_actions(setting):
     # without noise every path that reaches the goal within the horizon is optimal; a policy uniform
-    # over those ties wanders (setting 1: 48 steps on average against the 12 of the shortest path)
+    # over those ties wanders (setting 1 at p_s = 0.001: 48 steps per demonstration; the shortest path is 10)
     env = envs.make("gridworld", setting=setting, random_rate=0.0)
     act = rollout.tabular_action_fn(env, experts.solve_expert_policy(env))
     traj = rollout.rollout_episodes(env, act, jax.random.PRNGKey(0), 10, env.horizon)
