@@ -9,7 +9,8 @@ grows, UAICRL stays near the optimum).
 Cells share their run directories with `experiments.table2` (<out>/runs/s<setting>-p<rate>/<method>),
 so Table 2 is the p_s in {0.01, 0.001} slice of this sweep. Each cell's numbers are the exact
 expectations of its returned policies (`exact_*` in results.json, no sampling noise), for both
-evaluation protocols. Writes noise_sweep.csv, noise_sweep.md and noise_sweep.png into --out.
+evaluation protocols. Writes noise_sweep.csv, noise_sweep.md and noise_sweep.png into --out
+(`--solver authors`: noise_sweep_authors.*, runs under <out>/runs-authors/, as in table2).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import envs  # noqa: E402
-from experiments.table2 import grid_parser, run_cell, write_csv  # noqa: E402
+from experiments.table2 import grid_parser, run_cell, runs_dir, suffix, write_csv  # noqa: E402
 from uaicrl_jax import exact, tabular  # noqa: E402
 
 RATES = (0.001, 0.01, 0.05, 0.1, 0.2)
@@ -45,14 +46,14 @@ def optimum(setting: int, rate: float) -> float:
     return float(exact.optimal_feasible_reward(tabular.model_of(env), jnp.asarray(env.constrained_cells), env.horizon))
 
 
-def sweep(methods, settings, rates, seeds: int, runs: Path, rerun: bool) -> list[dict]:
+def sweep(methods, settings, rates, seeds: int, runs: Path, rerun: bool, solver: str = "known") -> list[dict]:
     rows = []
     for rate in rates:
         for setting in settings:
             best = optimum(setting, rate)
             for method in methods:
                 start = time.perf_counter()
-                summary = run_cell(method, setting, rate, seeds, runs, rerun)["summary"]
+                summary = run_cell(method, setting, rate, seeds, runs, rerun, solver)["summary"]
                 row = {"method": method, "setting": setting, "random_rate": rate, "seeds": seeds, "optimum": best}
                 for key, _ in COLUMNS:
                     row[f"{key}_mean"], row[f"{key}_std"] = summary[key]["mean"], summary[key]["std"]
@@ -121,16 +122,18 @@ def figure(rows: list[dict], methods, settings, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     args = grid_parser(__doc__, RATES).parse_args(argv)
-    out, start = Path(args.out), time.perf_counter()
-    rows = sweep(args.methods, args.settings, args.rates, args.seeds, out / "runs", args.rerun)
+    out, tag, start = Path(args.out), suffix(args.solver), time.perf_counter()
+    rows = sweep(
+        args.methods, args.settings, args.rates, args.seeds, runs_dir(out, args.solver), args.rerun, args.solver
+    )
     out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "noise_sweep.csv", rows)
+    write_csv(out / f"noise_sweep{tag}.csv", rows)
     wall = time.perf_counter() - start
     table = markdown(rows, args.methods, args.settings, args.rates)
-    (out / "noise_sweep.md").write_text(table + f"\nWall time of the whole script: {wall:.0f} s.\n")
-    figure(rows, args.methods, args.settings, out / "noise_sweep.png")
+    (out / f"noise_sweep{tag}.md").write_text(table + f"\nWall time of the whole script: {wall:.0f} s.\n")
+    figure(rows, args.methods, args.settings, out / f"noise_sweep{tag}.png")
     print(table)
-    print(f"wall time {wall:.0f} s; wrote {out / 'noise_sweep.csv'}, noise_sweep.md and noise_sweep.png")
+    print(f"wall time {wall:.0f} s; wrote noise_sweep{tag}.csv, .md and .png into {out}")
 
 
 if __name__ == "__main__":

@@ -3,11 +3,14 @@
     python -m experiments.table2                 # all cells; finished cells are reused
     python -m experiments.table2 --rerun         # recompute every cell
     python -m experiments.table2 --seeds 2 --methods icrl uaicrl --settings 1   # a slice
+    python -m experiments.table2 --solver authors  # the forward solver as the authors ran it
 
 Each cell reports both evaluation protocols (the greedy policy of a re-solve for the returned
 constraint, and the method's own last soft policy) and how well the learned cost recovers the
 constrained cells. Writes `table2.csv`, `table2.md` and the training curves of every method (paper Fig. D.1/D.2)
 into --out (default experiments/results), with the run directories under <out>/runs/.
+`--solver authors` runs every cell with the authors' Gridworld solver instead (`SOLVERS`) and writes
+`table2_authors.*`, with its run directories under <out>/runs-authors/.
 """
 
 from __future__ import annotations
@@ -56,9 +59,35 @@ BLOCKS = (  # (key, title, paper's number beside it)
 )
 RATES = (0.01, 0.001)
 SETTINGS = (1, 2, 3)
+# The forward solver of every cell: ours (expectations under the known model) or the authors'
+# (one sampled successor per backup, gamma 0.7, greedy, multiplier from 0.1 with step 0.1 and cap 1;
+# reference_algorithms.md §6, §8.3).
+SOLVERS = {
+    "known": (),
+    "authors": (
+        "solver.backup=sampled",
+        "solver.gamma=0.7",
+        "solver.temperature=0",
+        "solver.lagrange_init=0.1",
+        "solver.lagrange_lr=0.1",
+        "solver.lagrange_max=1",
+    ),
+}
 
 
-def run_cell(method: str, setting: int, rate: float, seeds: int, runs: Path, rerun: bool) -> dict:
+def runs_dir(out: Path, solver: str) -> Path:
+    """Where a grid script keeps its cells' run directories for one forward solver."""
+    return out / ("runs" if solver == "known" else f"runs-{solver}")
+
+
+def suffix(solver: str) -> str:
+    """The output files' name suffix for one forward solver."""
+    return "" if solver == "known" else f"_{solver}"
+
+
+def run_cell(
+    method: str, setting: int, rate: float, seeds: int, runs: Path, rerun: bool, solver: str = "known"
+) -> dict:
     out = runs / f"s{setting}-p{rate:g}" / method
     if not rerun and (out / "results.json").is_file():
         stored = json.loads((out / "results.json").read_text())
@@ -72,6 +101,7 @@ def run_cell(method: str, setting: int, rate: float, seeds: int, runs: Path, rer
             f"seeds={','.join(map(str, range(seeds)))}",
             f"out={out}",
             "overwrite=true",
+            *SOLVERS[solver],
         ],
     )
     return train(config, log=lambda _: None)
@@ -140,6 +170,7 @@ def grid_parser(description: str, rates: tuple[float, ...]) -> argparse.Argument
     parser.add_argument("--rates", nargs="+", type=float, default=list(rates))
     parser.add_argument("--out", default="experiments/results")
     parser.add_argument("--rerun", action="store_true", help="recompute cells that have results")
+    parser.add_argument("--solver", choices=list(SOLVERS), default="known", help="the forward solver of every cell")
     return parser
 
 
@@ -152,15 +183,17 @@ def write_csv(path: Path, rows: list[dict]) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     args = grid_parser(__doc__, RATES).parse_args(argv)
-    out = Path(args.out)
-    runs = out / "runs"
+    out, tag = Path(args.out), suffix(args.solver)
+    runs = runs_dir(out, args.solver)
     rows, start = [], time.perf_counter()
     for rate in args.rates:
         for setting in args.settings:
             summaries, seconds = {}, {}
             for method in dict.fromkeys(["pi-lag", *args.methods]):  # pi-lag is the ceiling: each cell once
                 cell_start = time.perf_counter()
-                summaries[method] = run_cell(method, setting, rate, args.seeds, runs, args.rerun)["summary"]
+                summaries[method] = run_cell(method, setting, rate, args.seeds, runs, args.rerun, args.solver)[
+                    "summary"
+                ]
                 seconds[method] = round(time.perf_counter() - cell_start, 1)
             ceiling = summaries["pi-lag"]
             for method in args.methods:
@@ -186,13 +219,13 @@ def main(argv: list[str] | None = None) -> None:
                     flush=True,
                 )
     out.mkdir(parents=True, exist_ok=True)
-    write_csv(out / "table2.csv", rows)
+    write_csv(out / f"table2{tag}.csv", rows)
     wall = time.perf_counter() - start
-    (out / "table2.md").write_text(markdown(rows) + f"\nWall time of the whole script: {wall:.0f} s.\n")
+    (out / f"table2{tag}.md").write_text(markdown(rows) + f"\nWall time of the whole script: {wall:.0f} s.\n")
     for rate in args.rates:
-        curves(runs, rate, args.methods, out / f"curves_p{rate:g}.png")
+        curves(runs, rate, args.methods, out / f"curves{tag}_p{rate:g}.png")
     print(markdown(rows))
-    print(f"wall time {wall:.0f} s; wrote {out / 'table2.csv'} and {out / 'table2.md'}")
+    print(f"wall time {wall:.0f} s; wrote {out / f'table2{tag}.csv'} and {out / f'table2{tag}.md'}")
 
 
 if __name__ == "__main__":

@@ -136,3 +136,29 @@ def test_the_feasible_solve_takes_the_best_feasible_multiplier_that_the_dual_ste
     (reward, spent), (continued_reward, _) = outcome(feasible), outcome(continued)
     assert spent <= budget and reward >= best - 1e-4
     assert reward > continued_reward + 5e-3  # the continued primal-dual steps stop short of it
+
+
+def test_a_sampled_model_draws_one_successor_per_move_with_the_known_probabilities():
+    model = tabular.model_of(envs.make("gridworld", setting=1, random_rate=0.3))
+    draws = jax.jit(jax.vmap(lambda k: policy_iteration.sampled_model(model, k).next_probs))(
+        jax.random.split(jax.random.PRNGKey(0), 4000)
+    )  # (4000, S, A, K)
+    np.testing.assert_array_equal(np.asarray(draws).sum(axis=-1), 1.0)  # one-hot rows
+    frequency, probs = np.asarray(draws).mean(axis=0), np.asarray(model.next_probs)
+    assert np.all(frequency[probs == 0] == 0)  # never a move off the grid
+    assert np.max(np.abs(frequency - probs)) < 4 * np.sqrt(0.25 / 4000)
+
+
+def test_sampled_backups_without_noise_are_the_exact_solver():
+    env = envs.make("gridworld", setting=3, random_rate=0.0)
+    cost, params = jnp.asarray(env.constrained_cells), solver_params(temperature=0.02)
+    exact_state, _ = solve(env, cost, policy_iteration.SolverSpec(iterations=5), params)
+    model = tabular.model_of(env)
+    spec = policy_iteration.SolverSpec(iterations=5, backup="sampled")
+    sampled_state, _ = jax.jit(lambda s, k: policy_iteration.solve(model, cost, spec, params, s, k))(
+        policy_iteration.init_state(model, spec, 1.0), jax.random.PRNGKey(1)
+    )
+    np.testing.assert_allclose(sampled_state.policy, exact_state.policy, atol=1e-5)
+    np.testing.assert_allclose(sampled_state.multiplier, exact_state.multiplier, atol=1e-6)
+    with pytest.raises(ValueError, match="needs a key"):
+        policy_iteration.solve(model, cost, spec, params, policy_iteration.init_state(model, spec, 1.0))

@@ -172,6 +172,20 @@ def test_sigterm_stops_after_the_chunk_in_flight_and_evaluates(tmp_path):
     assert sorted(p.name for p in (tmp_path / "cut" / "checkpoints").iterdir()) == ["2"]
 
 
+def test_sampled_backups_run_and_are_refused_where_they_do_not_apply(tmp_path):
+    """`solver.backup=sampled` (the authors' Gridworld solver) trains and is recorded; a bad value
+    and a continuous env are refused."""
+    from uaicrl_jax.config import ConfigError, validate
+
+    results = train(tiny(tmp_path / "s", "env.random_rate=0.1", "solver.backup=sampled", method="icrl"), log=quiet)
+    assert 0.0 <= results["summary"]["exact_feasible_reward"]["mean"] <= results["optimal_feasible_reward"] + 1e-6
+    assert json.loads((tmp_path / "s" / "config.json").read_text())["config"]["solver"]["backup"] == "sampled"
+    with pytest.raises(ConfigError, match="solver.backup 'one' is not one of exact, sampled"):
+        validate(method_config("icrl", ["solver.backup=one"]))
+    with pytest.raises(ConfigError, match="solver.backup=sampled is for Gridworld runs, not env 'point-wall'"):
+        validate(method_config("icrl", ["solver.backup=sampled", "env.name=point-wall"]))
+
+
 def test_the_feasible_final_solve_runs_and_is_refused_where_it_does_not_apply(tmp_path):
     """`solver.final_solve=feasible` (pi-lag, the true cost): the returned greedy policy's exact violation
     rate is no higher than the one `continue` returns; a bad value and a continuous env are refused."""

@@ -49,6 +49,7 @@ class SolverConfig:
     budget: float = 1e-8  # epsilon, paper App. B.3 (with budget_from=fixed)
     budget_from: str = "expert"  # expert: epsilon = the demos' risk under the cost (icrl.Program.with_budget) | fixed
     final_solve: str = "continue"  # Gridworld returned policy: continue (more primal-dual steps) | feasible (bisection)
+    backup: str = "exact"  # Gridworld solver: exact (the known model) | sampled (one drawn successor, the authors')
     lagrange_init: float = 1.0
     lagrange_lr: float = 1.0
     lagrange_max: float = 10.0
@@ -168,6 +169,14 @@ def validate(config: TrainConfig) -> TrainConfig:
         (
             config.solver.final_solve == "continue" or config.env.name == "gridworld",
             f"solver.final_solve={config.solver.final_solve} is for Gridworld runs, not env {config.env.name!r}",
+        ),
+        (
+            config.solver.backup in ("exact", "sampled"),
+            f"solver.backup {config.solver.backup!r} is not one of exact, sampled",
+        ),
+        (
+            config.solver.backup == "exact" or config.env.name == "gridworld",
+            f"solver.backup={config.solver.backup} is for Gridworld runs, not env {config.env.name!r}",
         ),
         (
             config.solver.budget_from in ("expert", "fixed"),

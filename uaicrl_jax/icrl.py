@@ -111,9 +111,13 @@ def dynamic_params(config: TrainConfig) -> DynamicParams:
     )
 
 
+# Streams folded into a loop key (`jax.random.fold_in`) beside the four it is split into.
+FORWARD_STREAM, FINAL_SOLVE_STREAM = 1, 2
+
+
 class AlgorithmOne:
     """Algorithm 1's iteration, written once over what a program provides: `forward(solver_state,
-    constraint_params, params) -> (solver_state, metrics, forward env steps)`, `sample(solver_state,
+    constraint_params, params, key) -> (solver_state, metrics, forward env steps)`, `sample(solver_state,
     key) -> nominal episodes`, `augment` (FTG), `model_metrics`, and the fields `env`, `method`,
     `constraint`, `ftg`, `nominal_episodes`, `buffer_size`. The tabular `Program` and the
     continuous `icrl_continuous.ContinuousProgram` are the two programs."""
@@ -135,7 +139,10 @@ class AlgorithmOne:
 
         # FORWARD: constrained policy optimisation against the current cost
         params = self.with_budget(params, state.constraint_params, expert)
-        solver_state, solver_metrics, forward_steps = self.forward(state.solver, state.constraint_params, params)
+        forward_key = jax.random.fold_in(state.key, FORWARD_STREAM)
+        solver_state, solver_metrics, forward_steps = self.forward(
+            state.solver, state.constraint_params, params, forward_key
+        )
 
         # SAMPLE nominal trajectories with the current policy
         traj = self.sample(solver_state, rollout_key)
@@ -333,11 +340,12 @@ class Program(AlgorithmOne):
         posterior = prior[previous] * likelihood
         return generated._replace(action=posterior / jnp.maximum(jnp.sum(posterior, axis=-1, keepdims=True), 1e-30))
 
-    def forward(self, solver_state, constraint_params: Any, params: DynamicParams):
-        """Lagrangian policy iteration under the known model against the current cost."""
+    def forward(self, solver_state, constraint_params: Any, params: DynamicParams, key: jax.Array):
+        """Lagrangian policy iteration under the known model against the current cost (`key`: the
+        draws of sampled backups)."""
         cost_next = self.cost_per_cell(constraint_params)
         solver_state, solver_metrics = policy_iteration.solve(
-            self.model, cost_next, self.solver_spec, params.solver, solver_state
+            self.model, cost_next, self.solver_spec, params.solver, solver_state, key
         )
         return solver_state, solver_metrics, jnp.zeros(())
 
@@ -353,15 +361,15 @@ class Program(AlgorithmOne):
         returns is solved for the constraint it returns (the last iteration's policy was solved for
         the constraint before the last update)."""
         cost_next = self.cost_per_cell(state.constraint_params)
-        if (
-            self.final_solve_rule == "feasible" and self.method.dual_update
-        ):  # the multiplier at the constraint's boundary
+        key = jax.random.fold_in(state.key, FINAL_SOLVE_STREAM)
+        if self.final_solve_rule == "feasible" and self.method.dual_update:  # the multiplier at the boundary
             solver_state = policy_iteration.feasible_solve(
-                self.model, cost_next, self.solver_spec, params.solver, state.solver, jnp.float32(self.eval_temperature)
-            )
+                self.model, cost_next, self.solver_spec, params.solver, state.solver,
+                jnp.float32(self.eval_temperature), key,
+            )  # fmt: skip
         else:  # `solver.iterations` more primal-dual steps
             solver_state, _ = policy_iteration.solve(
-                self.model, cost_next, self.solver_spec, params.solver, state.solver
+                self.model, cost_next, self.solver_spec, params.solver, state.solver, key
             )
         return state.replace(solver=solver_state)
 
@@ -481,6 +489,7 @@ def build(config: TrainConfig, env) -> AlgorithmOne:
             iterations=s.iterations,
             dp_sweeps=s.dp_sweeps,
             projection=s.projection,
+            backup=s.backup,
         ),
         constraint=constraint_model(config, config.constraint.model or method.model),
         nominal_episodes=config.loop.nominal_episodes,

@@ -82,9 +82,11 @@ class ContinuousProgram(AlgorithmOne):
             iteration=jnp.zeros((), jnp.int32),
         )
 
-    def forward(self, solver_state, constraint_params: Any, params: DynamicParams):
+    def forward(self, solver_state, constraint_params: Any, params: DynamicParams, key: jax.Array):
         """`forward_updates` PPO updates; the metrics of the last one (its training-episode curves
-        renamed forward/*, since train/* are the nominal episodes of the loop)."""
+        renamed forward/*, since train/* are the nominal episodes of the loop). `key` is unused: the
+        PPO state carries its own."""
+        del key
         update, budget = self.solver[1], params.solver.budget if self.budget_from_expert else None
         solver_state, history = jax.lax.scan(
             lambda state, _: update(state, constraint_params, budget), solver_state, None, length=self.forward_updates

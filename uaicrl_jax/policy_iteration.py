@@ -18,6 +18,10 @@ per step: the same soft-max policies as the plain entropy bonus in a task withou
 it never pays to live longer. With the plain (positive) bonus the soft policy of an episodic task
 learns to avoid the goal, since reaching it ends the stream of entropy reward.
 
+`SolverSpec.backup = "sampled"` is the authors' regime instead of the known model's expectations:
+each iteration evaluates and improves on one successor drawn per (s, a) (`sampled_model`), so the
+rare slips of a small random rate mostly go unseen.
+
 The solver state (policy, multiplier, quantiles) is carried across calls, so the ICRL loop
 continues from where the last iteration left off.
 """
@@ -45,6 +49,7 @@ class SolverSpec:
     iterations: int = 10  # policy-iteration steps per call
     dp_sweeps: int = 5  # distributional backups per policy-iteration step
     projection: str = "mean"  # quantile projection of the backups (distributional_dp.project)
+    backup: str = "exact"  # exact: expectations under the known model | sampled: one drawn successor (`sampled_model`)
 
 
 @struct.dataclass
@@ -116,14 +121,36 @@ def _iteration(model, cost_next, spec: SolverSpec, params: SolverParams, state: 
     return SolverState(policy, multiplier, quantiles, objective), metrics
 
 
+def sampled_model(model: tabular.TabularModel, key: jax.Array) -> tabular.TabularModel:
+    """The model with each (s, a)'s distribution over next cells replaced by one successor drawn from
+    it (a one-hot row over the K outcomes): the single-sample backups of the authors' Gridworld solver
+    (reference_algorithms.md §6), which at a small random rate almost always see the intended move."""
+    log_probs = jnp.where(model.next_probs > 0, jnp.log(jnp.maximum(model.next_probs, 1e-30)), -jnp.inf)
+    drawn = jax.random.categorical(key, log_probs)  # (S, A) index into the K outcomes
+    return model._replace(next_probs=jax.nn.one_hot(drawn, model.next_probs.shape[-1], dtype=model.next_probs.dtype))
+
+
 def solve(
     model: tabular.TabularModel,
     cost_next: jax.Array,
     spec: SolverSpec,
     params: SolverParams,
     state: SolverState,
+    key: jax.Array | None = None,
 ) -> tuple[SolverState, dict[str, jax.Array]]:
-    """Run `spec.iterations` Lagrangian policy-iteration steps against the per-cell cost (S,)."""
+    """Run `spec.iterations` Lagrangian policy-iteration steps against the per-cell cost (S,).
+
+    With `spec.backup == "sampled"` each step evaluates and improves on its own `sampled_model`
+    (drawn with `key`, which is then required) instead of the known model's expectations."""
+    if spec.backup == "sampled":
+        if key is None:
+            raise ValueError("solve with sampled backups needs a key")
+
+        def sampled_step(carry, step_key):
+            return _iteration(sampled_model(model, step_key), cost_next, spec, params, carry)
+
+        state, metrics = jax.lax.scan(sampled_step, state, jax.random.split(key, spec.iterations))
+        return state, jax.tree.map(lambda m: m[-1], metrics)
 
     def step(carry, _):
         return _iteration(model, cost_next, spec, params, carry)
@@ -139,10 +166,11 @@ def solve_at_multiplier(
     params: SolverParams,
     state: SolverState,
     multiplier: jax.Array,
+    key: jax.Array | None = None,
 ) -> SolverState:
     """`solve` with the multiplier held at `multiplier` (no dual step)."""
     fixed = params.replace(lagrange_lr=jnp.zeros_like(params.lagrange_lr))
-    return solve(model, cost_next, spec, fixed, state.replace(multiplier=jnp.asarray(multiplier, jnp.float32)))[0]
+    return solve(model, cost_next, spec, fixed, state.replace(multiplier=jnp.asarray(multiplier, jnp.float32)), key)[0]
 
 
 def feasible_solve(
@@ -152,6 +180,7 @@ def feasible_solve(
     params: SolverParams,
     state: SolverState,
     eval_temperature: jax.Array,
+    key: jax.Array | None = None,
     bisections: int = 16,
 ) -> SolverState:
     """The solver state at the smallest multiplier in [0, lagrange_max] whose evaluation policy
@@ -161,11 +190,13 @@ def feasible_solve(
     Primal-dual iterates swing around the constraint boundary (the multiplier overshoots, the next
     policy turns safe, the multiplier falls), so the policy after a fixed number of dual steps is
     sometimes infeasible and sometimes far more conservative than it needs to be; the Lagrangian
-    policy at the boundary's multiplier is neither. If even lagrange_max is infeasible, its policy."""
+    policy at the boundary's multiplier is neither. If even lagrange_max is infeasible, its policy.
+    With sampled backups every candidate is solved on the same draws (`key`); feasibility is judged
+    under the known model."""
     cost_sa = tabular.expected_next(model, cost_next)
 
     def candidate(multiplier):
-        solved = solve_at_multiplier(model, cost_next, spec, params, state, multiplier)
+        solved = solve_at_multiplier(model, cost_next, spec, params, state, multiplier, key)
         policy = tabular.improve(solved.objective, eval_temperature)
         expected = tabular.evaluate(model, policy, cost_sa[None], params.gamma)[0, model.start]
         return solved, expected <= params.budget
