@@ -1,3 +1,5 @@
+import types
+
 import numpy as np
 import pytest
 
@@ -56,3 +58,27 @@ def test_default_expert_is_made_once_and_cached():
     stamp = path.stat().st_mtime_ns
     _, _, again = experts.load_or_make(env, None, 4, 0)
     assert again == path and path.stat().st_mtime_ns == stamp
+
+
+def test_the_expert_cache_is_keyed_by_the_inputs_and_the_code_that_makes_it(tmp_path, monkeypatch):
+    source = tmp_path / "maker.py"
+    source.write_text("a = 1\n")
+    maker = types.SimpleNamespace(__file__=str(source))
+    before = experts.maker_digest((maker,))
+    source.write_text("a = 2\n")
+    assert experts.maker_digest((maker,)) != before  # an edit to the making code is a new key
+    assert len({experts.maker_digest(), experts.maker_digest()}) == 1
+    monkeypatch.setenv("UAICRL_CACHE", str(tmp_path))
+    env = envs.make("gridworld", setting=1)
+    path = experts.default_path(env, 20, 0)
+    others = [
+        experts.default_path(envs.make("gridworld", setting=2), 20, 0),
+        experts.default_path(envs.make("gridworld", setting=1, random_rate=0.05), 20, 0),
+        experts.default_path(envs.make("gridworld", setting=1, horizon=30), 20, 0),
+        experts.default_path(envs.make("gridworld", setting=1, observation="onehot"), 20, 0),
+        experts.default_path(env, 10, 0),
+        experts.default_path(env, 20, 1),
+    ]
+    assert path.parent == tmp_path / "experts" and path not in others and len(set(others)) == len(others)
+    monkeypatch.setattr(experts, "maker_digest", lambda: "other-code")
+    assert experts.default_path(env, 20, 0) != path

@@ -7,8 +7,10 @@ rate, horizon, observation), observation size, count, returns, violation rate, p
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import sys
 import tempfile
 from pathlib import Path
 
@@ -16,11 +18,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from envs import core as envs_core
+from envs import gridworld
 from uaicrl_jax import __version__, exact, metrics, rollout, tabular
 from uaicrl_jax.constraints.base import ConstraintBatch
 
 EXPERT_SOLVER = "optimal (exact dynamic programming of the feasible reward, true constraint)"
-EXPERT_MAKER = "opt2"  # in the cache's file names: bump when the default demonstrations change
+# The code that makes the default demonstrations: its digest is part of the cache's file names.
+MAKER_MODULES = (envs_core, gridworld, exact, sys.modules[__name__], metrics, rollout, tabular)
 
 
 class ExpertDataError(ValueError):
@@ -122,13 +127,24 @@ def check_compatible(meta: dict, env, path: str | Path) -> None:
         )
 
 
+def maker_digest(modules: tuple = MAKER_MODULES) -> str:
+    """A short hash of the source of the modules that make default demonstrations (and of the jax
+    that runs them)."""
+    digest = hashlib.sha256(jax.__version__.encode())
+    for module in modules:
+        digest.update(Path(module.__file__).read_bytes())
+    return digest.hexdigest()[:12]
+
+
 def default_path(env, episodes: int, seed: int) -> Path:
-    """Cache location of the default expert file for this task."""
+    """Cache location of the default expert file for this task: named by every env option, the
+    count and seed, and `maker_digest`, so demonstrations made by other code are never reused."""
     root = Path(os.environ.get("UAICRL_CACHE", Path.home() / ".cache" / "uaicrl-jax"))
     options = env.options()
+    inputs = hashlib.sha256(json.dumps(options, sort_keys=True).encode()).hexdigest()[:12]
     name = (
-        f"{env.name}-{options['map_digest']}-p{options['random_rate']:g}-h{options['horizon']}"
-        f"-{options['observation']}-n{episodes}-s{seed}-v{__version__}-{EXPERT_MAKER}.npz"
+        f"{env.name}-p{options['random_rate']:g}-h{options['horizon']}-n{episodes}-s{seed}"
+        f"-{inputs}-{maker_digest()}.npz"
     )
     return root / "experts" / name
 
