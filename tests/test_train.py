@@ -92,9 +92,18 @@ def test_resume_after_interruption_gives_the_uninterrupted_result(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         train(tiny(tmp_path / "cut"), log=quiet, on_chunk=interrupt)
     assert not (tmp_path / "cut" / "results.json").exists()
+    timing = lambda: json.loads((tmp_path / "cut" / "timing.json").read_text())  # noqa: E731
+    first = timing()
+    assert first["sessions"] == 1 and 0 < first["iterations"] == first["timed_iterations"] < 4
     resumed = train(tiny(tmp_path / "cut", "resume=true"), log=quiet)
     assert resumed == reference
     assert (tmp_path / "cut" / "metrics.csv").read_text() == (tmp_path / "full" / "metrics.csv").read_text()
+    # timing.json covers both processes, and resuming the finished run keeps it
+    both = timing()
+    assert both["sessions"] == 2 and both["iterations"] == both["timed_iterations"] == 4
+    assert both["run_seconds"] > first["run_seconds"] and both["compile_seconds"] > first["compile_seconds"]
+    train(tiny(tmp_path / "cut", "resume=true"), log=quiet)
+    assert timing()["sessions"] == 3 and timing()["run_seconds"] == both["run_seconds"]
     with pytest.raises(TrainingError, match="different config"):
         train(tiny(tmp_path / "cut", "resume=true", "solver.gamma=0.9"), log=quiet)
 

@@ -6,7 +6,8 @@ the vmapped program) and the shared arguments are replicated.
 Chunk after chunk: compile the chunk once per length (AOT, timed apart), run it, refuse non-finite
 metrics or states (the last good checkpoint stays; the failed chunk's metrics go to
 nonfinite_chunk.csv, to see what turned first), append the metrics CSV, checkpoint, print a
-progress line. SIGTERM (a scheduler's preemption, `kill`) stops the run after the chunk in flight,
+progress line and rewrite timing.json (cumulative: a resumed run adds to the timing its earlier
+processes wrote). SIGTERM (a scheduler's preemption, `kill`) stops the run after the chunk in flight,
 as a wall-time limit does: its checkpoint is written and the run is evaluated. A chunk returns
 metrics as name -> (seeds, iterations) arrays, among them `train/env_steps`, the env steps each
 iteration took per seed.
@@ -15,6 +16,7 @@ iteration took per seed.
 from __future__ import annotations
 
 import contextlib
+import json
 import signal
 import threading
 import time
@@ -26,7 +28,7 @@ import jax
 import numpy as np
 
 from uaicrl_jax.runner.checkpoint import Checkpoints
-from uaicrl_jax.runner.logging import MetricsCSV
+from uaicrl_jax.runner.logging import MetricsCSV, write_json
 
 
 class TrainingError(RuntimeError):
@@ -35,7 +37,8 @@ class TrainingError(RuntimeError):
 
 @dataclass
 class Progress:
-    """Where a run stands: its states and what the host loop measured."""
+    """Where a run stands: its states and what the host loop measured (over every process that
+    worked on the run: `sessions` counts them)."""
 
     states: Any
     done: int
@@ -44,6 +47,8 @@ class Progress:
     env_steps: float = 0.0
     stopped_early: bool = False
     seed_devices: int = 1  # devices the seed axis was split over
+    sessions: int = 1
+    timed_iterations: int = 0  # iterations the seconds and steps above cover
 
     def timing(self) -> dict:
         return {
@@ -51,10 +56,24 @@ class Progress:
             "run_seconds": self.run_seconds,
             "env_steps": self.env_steps,
             "env_steps_per_second": self.env_steps / max(self.run_seconds, 1e-9),
+            "iterations": self.done,
+            "timed_iterations": self.timed_iterations,
+            "sessions": self.sessions,
             "backend": jax.default_backend(),
             "devices": [str(d) for d in jax.devices()],
             "seed_devices": self.seed_devices,
         }
+
+    def continue_timing(self, earlier: dict) -> None:
+        """Add the timing an earlier process of this run wrote; only the iterations it covers that
+        the restored checkpoint keeps count (those past it are run again)."""
+        timed = int(earlier.get("timed_iterations", earlier.get("iterations", 0)))
+        share = min(1.0, self.done / timed) if timed else 0.0
+        self.compile_seconds += float(earlier.get("compile_seconds", 0.0))
+        self.run_seconds += share * float(earlier.get("run_seconds", 0.0))
+        self.env_steps += share * float(earlier.get("env_steps", 0.0))
+        self.timed_iterations = min(timed, self.done)
+        self.sessions = int(earlier.get("sessions", 1)) + 1
 
 
 def non_finite(tree) -> list[str]:
@@ -102,7 +121,8 @@ def sigterm_requests_stop() -> Iterator[threading.Event]:
 
 
 def resume_from(out: Path, states: Any) -> Progress:
-    """The latest checkpoint's states in `out` (or `states` if there is none); later metrics rows dropped."""
+    """The latest checkpoint's states in `out` (or `states` if there is none), with the timing the
+    run's earlier processes wrote; later metrics rows dropped."""
     checkpoints = Checkpoints(out / "checkpoints")
     try:
         latest = checkpoints.latest()
@@ -110,6 +130,9 @@ def resume_from(out: Path, states: Any) -> Progress:
     finally:
         checkpoints.close()
     MetricsCSV(out / "metrics.csv").truncate(progress.done)
+    timing = out / "timing.json"
+    if timing.is_file():
+        progress.continue_timing(json.loads(timing.read_text()))
     return progress
 
 
@@ -172,6 +195,8 @@ def run_chunks(
             progress.run_seconds += seconds
             steps = float(chunk_metrics["train/env_steps"].sum())
             progress.env_steps += steps
+            progress.timed_iterations += length
+            write_json(out / "timing.json", progress.timing())
             log(describe(progress.done, total, steps / max(seconds, 1e-9), chunk_metrics))
             if on_chunk is not None:
                 on_chunk(progress.done, chunk_metrics)
