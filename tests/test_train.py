@@ -108,6 +108,47 @@ def test_resume_after_interruption_gives_the_uninterrupted_result(tmp_path):
         train(tiny(tmp_path / "cut", "resume=true", "solver.gamma=0.9"), log=quiet)
 
 
+def flip_a_bit(folder):
+    """Flip one bit in the middle of the largest file under `folder`."""
+    target = max((f for f in folder.rglob("*") if f.is_file()), key=lambda f: f.stat().st_size)
+    data = bytearray(target.read_bytes())
+    data[len(data) // 2] ^= 0x10
+    target.write_bytes(bytes(data))
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """(run directory, results) of one tiny finished run, checkpoints at iterations 2 and 4."""
+    out = tmp_path_factory.mktemp("finished") / "run"
+    return out, train(tiny(out), log=quiet)
+
+
+@pytest.mark.parametrize("damage", ["flipped bit", "truncated", "no checkpoint left"])
+def test_a_damaged_checkpoint_falls_back_to_the_one_before_and_resumes_to_the_same_result(
+    tmp_path, finished_run, damage
+):
+    import shutil
+
+    full, reference = finished_run
+    shutil.copytree(full, tmp_path / "hit")
+    latest = tmp_path / "hit" / "checkpoints" / "4"
+    if damage == "flipped bit":
+        flip_a_bit(latest)
+    else:
+        for file in (f for f in latest.rglob("*") if f.is_file() and f.stat().st_size > 64):
+            file.write_bytes(file.read_bytes()[:32])
+    if damage == "no checkpoint left":
+        shutil.rmtree(tmp_path / "hit" / "checkpoints" / "2")
+        with pytest.raises(TrainingError, match="no checkpoint in .* can be restored; start again with --overwrite"):
+            train(tiny(tmp_path / "hit", "resume=true"), log=quiet)
+        return
+    said = []
+    resumed = train(tiny(tmp_path / "hit", "resume=true"), log=said.append)
+    assert any(f"checkpoint {latest} is unusable" in line for line in said)
+    assert resumed == reference
+    assert (tmp_path / "hit" / "metrics.csv").read_text() == (full / "metrics.csv").read_text()
+
+
 def test_resume_after_sigkill(tmp_path):
     args = [
         "--seeds",

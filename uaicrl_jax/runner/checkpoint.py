@@ -9,14 +9,21 @@ stored (`SIMULATION_STATE`: MuJoCo's integration state, a few dozen numbers per 
 (positions of bodies, contacts, constraint rows, ...) is recomputed by that step, so a resumed run
 continues exactly (tested bit for bit) and a MuJoCo run's checkpoint no longer grows with its
 number of envs beyond that state.
+
+Each checkpoint's step folder also holds `digest.sha256`, a hash of every stored array (dtype,
+shape, bytes). `restore_latest` checks it and falls back to the newest checkpoint that loads and
+matches, naming (and deleting) each one it skips: a flipped bit or a truncated file costs the
+chunks since the checkpoint before, which a resume runs again to the same result.
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 from mujoco import mjx
 
@@ -27,31 +34,73 @@ SIMULATION_STATE = (
 )  # fmt: skip
 
 
+DIGEST_FILE = "digest.sha256"
+
+
 class Checkpoints:
     """Keeps the last `max_to_keep` states under `directory`, keyed by iteration."""
 
     def __init__(self, directory: str | Path, max_to_keep: int = 2):
+        self.directory = Path(directory).absolute()
         self.manager = ocp.CheckpointManager(
-            Path(directory).absolute(), options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True)
+            self.directory, options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True)
         )
 
     def latest(self) -> int | None:
         return self.manager.latest_step()
 
     def save(self, iteration: int, state: Any) -> None:
-        self.manager.save(iteration, args=ocp.args.StandardSave(non_empty_leaves(compact(state))))
+        stored = non_empty_leaves(compact(state))
+        self.manager.save(iteration, args=ocp.args.StandardSave(stored))
         self.manager.wait_until_finished()
+        (self.directory / str(iteration) / DIGEST_FILE).write_text(digest(stored) + "\n")
 
-    def restore(self, iteration: int, like: Any) -> Any:
-        """Restore into the structure, shapes and dtypes of `like` (simulator states: into like's)."""
+    def restore(self, iteration: int, like: Any, warn: Callable[[str], None] = print) -> Any:
+        """Restore into the structure, shapes and dtypes of `like` (simulator states: into like's);
+        raises CorruptCheckpoint when the arrays do not match the digest written with them (one
+        without a digest, written by an older version or cut off before it, loads with a warning)."""
         like_compact = compact(like)
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, non_empty_leaves(like_compact))
         stored = self.manager.restore(iteration, args=ocp.args.StandardRestore(abstract))
+        digest_file = self.directory / str(iteration) / DIGEST_FILE
+        if not digest_file.is_file():
+            warn(f"checkpoint {digest_file.parent} has no {DIGEST_FILE}: restored unchecked")
+        elif digest_file.read_text().strip() != digest(stored):
+            raise CorruptCheckpoint(f"its arrays do not match {digest_file}")
         leaves, structure = jax.tree.flatten(like_compact)
         return expand(jax.tree.unflatten(structure, [stored.get(str(i), leaf) for i, leaf in enumerate(leaves)]), like)
 
+    def restore_latest(self, like: Any, warn: Callable[[str], None]) -> tuple[int, Any] | None:
+        """(iteration, state) of the newest checkpoint that restores and matches its digest; None if
+        there is none. Each newer one that fails is named through `warn`."""
+        for iteration in sorted(self.manager.all_steps(), reverse=True):
+            try:
+                return iteration, self.restore(iteration, like, warn)
+            except Exception as error:  # a truncated file or a flipped bit: delete it, try an older one
+                reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+                warn(
+                    f"checkpoint {self.directory / str(iteration)} is unusable ({reason[:200]}); deleted, "
+                    "resuming from the one before (its iterations are run again)"
+                )
+                self.manager.delete(iteration)
+        return None
+
     def close(self) -> None:
         self.manager.close()
+
+
+class CorruptCheckpoint(ValueError):
+    """A checkpoint whose arrays differ from the digest saved with them."""
+
+
+def digest(stored: dict[str, Any]) -> str:
+    """sha256 over the stored arrays in position order: dtype, shape and bytes of each."""
+    hashed = hashlib.sha256()
+    for key in sorted(stored, key=int):
+        array = np.asarray(stored[key])
+        hashed.update(f"{key}:{array.dtype.str}:{array.shape};".encode())
+        hashed.update(np.ascontiguousarray(array).tobytes())
+    return hashed.hexdigest()
 
 
 def non_empty_leaves(state: Any) -> dict[str, Any]:

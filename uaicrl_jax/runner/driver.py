@@ -120,15 +120,19 @@ def sigterm_requests_stop() -> Iterator[threading.Event]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def resume_from(out: Path, states: Any) -> Progress:
-    """The latest checkpoint's states in `out` (or `states` if there is none), with the timing the
-    run's earlier processes wrote; later metrics rows dropped."""
+def resume_from(out: Path, states: Any, log: Callable[[str], None] = print) -> Progress:
+    """The newest good checkpoint's states in `out` (or `states` if there is none; older ones are
+    tried when the newest fails its check, `Checkpoints.restore_latest`), with the timing the run's
+    earlier processes wrote; later metrics rows dropped."""
     checkpoints = Checkpoints(out / "checkpoints")
     try:
-        latest = checkpoints.latest()
-        progress = Progress(states, 0) if latest is None else Progress(checkpoints.restore(latest, states), latest)
+        any_stored = bool(checkpoints.manager.all_steps())
+        restored = checkpoints.restore_latest(states, log)
     finally:
         checkpoints.close()
+    if restored is None and any_stored:
+        raise TrainingError(f"no checkpoint in {out / 'checkpoints'} can be restored; start again with --overwrite")
+    progress = Progress(states, 0) if restored is None else Progress(restored[1], restored[0])
     MetricsCSV(out / "metrics.csv").truncate(progress.done)
     timing = out / "timing.json"
     if timing.is_file():

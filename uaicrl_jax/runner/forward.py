@@ -100,7 +100,7 @@ def train_forward(config: ForwardConfig, log: Callable[[str], None] = print) -> 
     update, states = init_states(env, config)
     progress = driver.Progress(states, 0)
     if config.resume:
-        progress = driver.resume_from(out, states)
+        progress = driver.resume_from(out, states, log)
         log(f"resuming {out} at update {progress.done}")
     write_json(out / "config.json", {"config": to_dict(config), "versions": versions()})
     loop = config.loop

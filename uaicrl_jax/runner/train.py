@@ -197,7 +197,7 @@ def run(
 
     progress = driver.Progress(states, 0)
     if config.resume:
-        progress = driver.resume_from(out, states)
+        progress = driver.resume_from(out, states, log)
         log(f"resuming {out} at iteration {progress.done}")
     run_record = {
         "config": to_dict(config),
