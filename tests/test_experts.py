@@ -44,7 +44,13 @@ def test_refuses_other_map_env_and_observation(expert_file):
 
 def test_reference_data_without_metadata_and_missing_files(tmp_path):
     reference = tmp_path / "ref.npz"
-    np.savez(reference, observations=np.zeros((3, 2)), actions=np.zeros(3), lengths=np.array([3]))
+    np.savez(
+        reference,
+        observations=np.zeros((3, 2)),
+        actions=np.zeros(3),
+        next_observations=np.zeros((3, 2)),
+        lengths=np.array([3]),
+    )
     _, meta = experts.load(reference)
     with pytest.raises(experts.ExpertDataError, match="no uaicrl-jax metadata"):
         experts.check_compatible(meta, envs.make("gridworld"), reference)
@@ -82,3 +88,55 @@ def test_the_expert_cache_is_keyed_by_the_inputs_and_the_code_that_makes_it(tmp_
     assert path.parent == tmp_path / "experts" and path not in others and len(set(others)) == len(others)
     monkeypatch.setattr(experts, "maker_digest", lambda: "other-code")
     assert experts.default_path(env, 20, 0) != path
+
+
+def damaged(arrays: dict, damage: str) -> dict:
+    """A copy of an expert file's arrays with one thing wrong."""
+    arrays = {key: value.copy() for key, value in arrays.items()}
+    if damage == "nan":
+        arrays["observations"] = arrays["observations"].astype(np.float32)
+        arrays["observations"][3, 0] = np.nan
+    elif damage == "lengths":
+        arrays["lengths"] = arrays["lengths"] + 1
+    elif damage == "zero episodes":
+        arrays["lengths"] = arrays["lengths"][:0]
+    elif damage == "missing key":
+        del arrays["next_observations"]
+    elif damage == "off the grid":
+        arrays["next_observations"] = arrays["next_observations"].copy()
+        arrays["next_observations"][2] = [9, 2]
+    return arrays
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        ("nan", "'observations' holds NaN or inf \\(first in row 3\\)"),
+        ("lengths", "'lengths' add up to .* steps but 'observations' has .* rows"),
+        ("zero episodes", "has no episodes"),
+        ("missing key", "has no 'next_observations' array"),
+        ("off the grid", "'next_observations' row 2 \\(\\[9.0, 2.0\\]\\) is no cell of the 7x7 map"),
+        ("random bytes", "is not a .npz archive"),
+        ("empty file", "is not a .npz archive"),
+        ("truncated", "is not a .npz archive"),
+        ("pickled", "holds pickled objects, which are never loaded"),
+    ],
+)
+def test_a_damaged_expert_file_is_refused_in_one_sentence_that_names_it(tmp_path, expert_file, damage, message):
+    path = tmp_path / "damaged.npz"
+    arrays, meta = experts.load(expert_file)
+    if damage == "random bytes":
+        path.write_bytes(np.random.default_rng(0).bytes(2000))
+    elif damage == "empty file":
+        path.write_bytes(b"")
+    elif damage == "truncated":
+        path.write_bytes(expert_file.read_bytes()[:300])
+    elif damage == "pickled":
+        np.savez(path, observations=np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    else:
+        experts.save(path, damaged(arrays, damage), meta)
+    env = envs.make("gridworld", setting=1, random_rate=0.01)
+    with pytest.raises(experts.ExpertDataError, match=message) as refused:
+        experts.load_or_make(env, str(path), 6, 0)
+    text = str(refused.value)
+    assert str(path) in text and "\n" not in text and "allow_pickle" not in text

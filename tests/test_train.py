@@ -149,6 +149,28 @@ def test_a_damaged_checkpoint_falls_back_to_the_one_before_and_resumes_to_the_sa
     assert (tmp_path / "hit" / "metrics.csv").read_text() == (full / "metrics.csv").read_text()
 
 
+def test_overwrite_replaces_only_a_run_and_only_once_the_inputs_have_loaded(tmp_path, finished_run):
+    import shutil
+
+    theirs = tmp_path / "notes"
+    theirs.mkdir()
+    (theirs / "thesis.tex").write_text("draft")
+    with pytest.raises(TrainingError, match=r"--overwrite replaces only a run directory, and .* holds thesis.tex; "):
+        train(tiny(theirs, "overwrite=true"), log=quiet)
+    assert [p.name for p in theirs.iterdir()] == ["thesis.tex"] and (theirs / "thesis.tex").read_text() == "draft"
+    with pytest.raises(TrainingError, match="is a file, not a folder"):
+        train(tiny(theirs / "thesis.tex", "overwrite=true"), log=quiet)
+
+    good = tmp_path / "good"
+    shutil.copytree(finished_run[0], good)
+    before = {path: path.read_bytes() for path in good.rglob("*") if path.is_file()}
+    broken = tmp_path / "broken.npz"
+    broken.write_bytes(b"not an archive")
+    with pytest.raises(Exception, match="broken.npz"):
+        train(tiny(good, "overwrite=true", f"expert.path={broken}"), log=quiet)
+    assert {path: path.read_bytes() for path in good.rglob("*") if path.is_file()} == before
+
+
 def test_resume_after_sigkill(tmp_path):
     args = [
         "--seeds",

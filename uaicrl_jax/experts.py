@@ -12,6 +12,7 @@ import json
 import os
 import sys
 import tempfile
+import zipfile
 from pathlib import Path
 
 import jax
@@ -95,17 +96,56 @@ def save(path: str | Path, arrays: dict, meta: dict) -> Path:
     return path
 
 
+STEP_ARRAYS = ("observations", "actions", "next_observations")  # one row per step, with `lengths`
+
+
 def load(path: str | Path) -> tuple[dict, dict]:
+    """The arrays and metadata of an expert file, refused in one sentence (naming the file and the
+    field) unless it is an archive of finite per-step arrays whose `lengths` add up (`check_arrays`).
+    Pickled objects are never loaded."""
     path = Path(path)
+    where = f"expert file {str(path)!r}"
     if not path.is_file():
         raise ExpertDataError(
-            f"expert file {str(path)!r} does not exist; make it with "
+            f"{where} does not exist; make it with "
             f"`uaicrl expert --env gridworld --setting N --random-rate P --out {path}`"
         )
-    with np.load(path) as data:
-        arrays = {key: data[key] for key in data.files if key != "meta_json"}
-        meta = json.loads(str(data["meta_json"])) if "meta_json" in data.files else {}
+    if not zipfile.is_zipfile(path):
+        raise ExpertDataError(f"{where} is not a .npz archive; make one with `uaicrl expert`")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files if key != "meta_json"}
+            meta = json.loads(str(data["meta_json"])) if "meta_json" in data.files else {}
+    except ValueError as error:
+        what = "holds pickled objects, which are never loaded" if "pickle" in str(error) else "is not readable"
+        raise ExpertDataError(f"{where} {what}; make it with `uaicrl expert`") from None
+    except (OSError, EOFError, zipfile.BadZipFile) as error:
+        raise ExpertDataError(f"{where} is a damaged .npz archive ({type(error).__name__}); make it again") from None
+    check_arrays(arrays, where)
     return arrays, meta
+
+
+def check_arrays(arrays: dict, where: str) -> None:
+    """Refuse missing step arrays, no episodes, `lengths` that are not positive whole numbers adding up
+    to the steps, and non-finite values."""
+    for key in (*STEP_ARRAYS, "lengths"):
+        if key not in arrays:
+            raise ExpertDataError(f"{where} has no {key!r} array (it needs {', '.join((*STEP_ARRAYS, 'lengths'))})")
+    lengths = arrays["lengths"]
+    if lengths.ndim != 1 or lengths.size == 0:
+        raise ExpertDataError(f"{where} has no episodes ('lengths' has shape {lengths.shape})")
+    if not np.issubdtype(lengths.dtype, np.integer) or np.any(lengths < 1):
+        raise ExpertDataError(f"{where}: 'lengths' must be positive whole numbers, got {lengths[:5].tolist()} ...")
+    steps = int(lengths.sum())
+    for key in STEP_ARRAYS:
+        array = arrays[key]
+        if len(array) != steps:
+            raise ExpertDataError(f"{where}: 'lengths' add up to {steps} steps but {key!r} has {len(array)} rows")
+        if not np.issubdtype(array.dtype, np.number):
+            raise ExpertDataError(f"{where}: {key!r} holds {array.dtype} values, not numbers")
+        if not np.all(np.isfinite(array)):
+            row = int(np.argwhere(~np.isfinite(array.reshape(len(array), -1)))[0, 0])
+            raise ExpertDataError(f"{where}: {key!r} holds NaN or inf (first in row {row})")
 
 
 def check_compatible(meta: dict, env, path: str | Path) -> None:
@@ -125,6 +165,25 @@ def check_compatible(meta: dict, env, path: str | Path) -> None:
             f"{where} has observations of size {meta.get('observation_size')} "
             f"({made.get('observation')}), but training uses size {env.observation_size} ({wanted.get('observation')})"
         )
+
+
+def check_on_grid(arrays: dict, env, path: str | Path) -> None:
+    """Refuse Gridworld observations that are no cell of the map (off the grid, not whole, not one-hot)."""
+    if not hasattr(env, "num_states"):
+        return
+    for key in ("observations", "next_observations"):
+        values = arrays[key].reshape(len(arrays[key]), -1)
+        if env.options()["observation"] == "onehot":
+            good = np.all((values == 0) | (values == 1), axis=1) & (values.sum(axis=1) == 1)
+        else:
+            size = np.array([env.grid.height, env.grid.width])
+            good = np.all((values == np.round(values)) & (values >= 0) & (values < size), axis=1)
+        if not np.all(good):
+            row = int(np.argmin(good))
+            raise ExpertDataError(
+                f"expert file {str(path)!r}: {key!r} row {row} ({values[row].tolist()}) is no cell of the "
+                f"{env.grid.height}x{env.grid.width} map"
+            )
 
 
 def maker_digest(modules: tuple = MAKER_MODULES) -> str:
@@ -163,6 +222,7 @@ def load_or_make(env, path: str | None, episodes: int, seed: int) -> tuple[dict,
         path = cached
     arrays, meta = load(path)
     check_compatible(meta, env, path)
+    check_on_grid(arrays, env, path)
     return arrays, meta, Path(path)
 
 

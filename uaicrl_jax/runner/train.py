@@ -93,9 +93,35 @@ def load_run_config(out: Path, cls: type = TrainConfig):
     return dataclasses.replace(from_dict(cls, stored), out=str(out))
 
 
-def prepare_directory(out: Path, config, length_field: str = "iterations") -> None:
+# What a run directory holds (`run`, `forward.train`, the driver); --overwrite deletes nothing else.
+RUN_FILES = frozenset(
+    {"config.json", "metrics.csv", "results.json", "timing.json", "nonfinite_chunk.csv", "checkpoints", "plots"}
+)
+
+
+def check_out(out: Path) -> None:
+    """Refuse an --out that is a file or a symbolic link."""
+    if out.is_symlink():
+        raise TrainingError(f"--out {str(out)!r} is a symbolic link; give the folder it points to")
+    if out.exists() and not out.is_dir():
+        raise TrainingError(f"--out {str(out)!r} is a file, not a folder")
+
+
+def not_a_run(out: Path) -> str | None:
+    """Why the folder `out` is not a run directory (a file not in `RUN_FILES`, no config.json), or None."""
+    foreign = sorted(path.name for path in out.iterdir() if path.name not in RUN_FILES)
+    if foreign:
+        return f"holds {', '.join(foreign[:5])}" + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+    return None if (out / "config.json").is_file() else "has no config.json"
+
+
+def prepare_directory(out: Path, config, length_field: str = "iterations", check_only: bool = False) -> None:
     """Refuse to touch a user's files unless --overwrite or --resume says so; a resumed run must keep
-    its config except its length (`loop.<length_field>`) and its wall-time limit (`loop.max_seconds`)."""
+    its config except its length (`loop.<length_field>`) and its wall-time limit (`loop.max_seconds`).
+    --overwrite replaces only a run directory: one with a config.json and nothing but `RUN_FILES`.
+    Call it with `check_only` first and for real once every input has loaded, so that a bad input
+    leaves the old run as it was."""
+    check_out(out)
     occupied = out.exists() and any(out.iterdir())
     if config.resume:
         stored = load_run_config(out, type(config))
@@ -116,6 +142,12 @@ def prepare_directory(out: Path, config, length_field: str = "iterations") -> No
             f"run directory {str(out)!r} already exists and is not empty; "
             "pass --overwrite to replace it or --resume to continue it"
         )
+    if occupied and (reason := not_a_run(out)):
+        raise TrainingError(
+            f"--overwrite replaces only a run directory, and {str(out)!r} {reason}; choose another --out"
+        )
+    if check_only:
+        return
     if occupied:
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -184,13 +216,14 @@ def run(
     config = icrl.resolved(config, env)
     out = Path(config.out) if config.out else default_out(config)
     config = dataclasses.replace(config, out=str(out))
-    prepare_directory(out, config)
+    prepare_directory(out, config, check_only=True)
 
     expert_arrays, expert_meta, expert_path = experts.load_or_make(
         env, config.expert.path, config.expert.episodes, config.expert.seed
     )
     expert_batch = experts.to_batch(env, expert_arrays)
     program = build_program(config, env, expert_arrays)
+    prepare_directory(out, config)  # every input has loaded: only now may --overwrite delete
     params = icrl.dynamic_params(config)
     seeds = list(config.seeds)
     states = jax.jit(jax.vmap(program.init, in_axes=(0, None)))(seed_keys(seeds), expert_batch)
