@@ -1,4 +1,5 @@
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,3 +141,16 @@ def test_a_damaged_expert_file_is_refused_in_one_sentence_that_names_it(tmp_path
         experts.load_or_make(env, str(path), 6, 0)
     text = str(refused.value)
     assert str(path) in text and "\n" not in text and "allow_pickle" not in text
+
+
+def test_the_published_demonstrations_pass_the_checks_with_their_missing_last_next_observation():
+    """Their last step has no next observation (NaN, `has_next` false); that is no damage."""
+    files = sorted(Path(__file__).parent.glob("data/reference_experts/*.npz"))
+    assert len(files) == 5
+    with_gaps = 0
+    for path in files:
+        arrays, _ = experts.load(path)
+        missing = ~np.all(np.isfinite(arrays["next_observations"]), axis=1)
+        assert not np.any(missing & arrays["has_next"].astype(bool))
+        with_gaps += bool(np.any(missing))
+    assert with_gaps == 4  # all but blocked_ant

@@ -127,7 +127,8 @@ def load(path: str | Path) -> tuple[dict, dict]:
 
 def check_arrays(arrays: dict, where: str) -> None:
     """Refuse missing step arrays, no episodes, `lengths` that are not positive whole numbers adding up
-    to the steps, and non-finite values."""
+    to the steps, and non-finite values (but in `next_observations` where `has_next` says a step has
+    none, as in the published demonstrations)."""
     for key in (*STEP_ARRAYS, "lengths"):
         if key not in arrays:
             raise ExpertDataError(f"{where} has no {key!r} array (it needs {', '.join((*STEP_ARRAYS, 'lengths'))})")
@@ -143,9 +144,11 @@ def check_arrays(arrays: dict, where: str) -> None:
             raise ExpertDataError(f"{where}: 'lengths' add up to {steps} steps but {key!r} has {len(array)} rows")
         if not np.issubdtype(array.dtype, np.number):
             raise ExpertDataError(f"{where}: {key!r} holds {array.dtype} values, not numbers")
-        if not np.all(np.isfinite(array)):
-            row = int(np.argwhere(~np.isfinite(array.reshape(len(array), -1)))[0, 0])
-            raise ExpertDataError(f"{where}: {key!r} holds NaN or inf (first in row {row})")
+        finite = np.all(np.isfinite(array.reshape(len(array), -1)), axis=1)
+        if key == "next_observations" and "has_next" in arrays:  # a last step without one is NaN there
+            finite |= ~arrays["has_next"].astype(bool)
+        if not np.all(finite):
+            raise ExpertDataError(f"{where}: {key!r} holds NaN or inf (first in row {int(np.argmin(finite))})")
 
 
 def check_compatible(meta: dict, env, path: str | Path) -> None:
