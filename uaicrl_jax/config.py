@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import typing
 from typing import Any
 
@@ -144,8 +145,95 @@ def method_config(method: str, assignments: list[str] | tuple[str, ...] = ()) ->
     return override(TrainConfig(), [f"method={method}", *METHOD_DEFAULTS.get(method, ()), *assignments])
 
 
+# ---- ranges of the numeric fields --------------------------------------------------------------
+# Every int and float field of TrainConfig and of forward_config.ForwardConfig (by dotted name; a
+# tuple's entries each) is finite and inside its interval (low, high, low included, high included),
+# None for no bound; an entry of None is checked where it is used, with a sentence that says more
+# (env.setting, env.time_limit: where the env is made). `tests/test_config.py` checks every entry.
+AT_LEAST_0, AT_LEAST_1, AT_LEAST_2 = (0, None, True, False), (1, None, True, False), (2, None, True, False)
+POSITIVE, UNIT, OPEN_UNIT, LEVEL = (
+    (0, None, False, False),
+    (0, 1, True, True),
+    (0, 1, False, False),
+    (0, 1, False, True),
+)
+RANGES: dict[str, tuple] = {
+    "env.setting": None, "env.random_rate": UNIT, "env.horizon": AT_LEAST_1,
+    "env.noise_std": AT_LEAST_0, "env.time_limit": None, "seeds": AT_LEAST_0,
+    "solver.gamma": OPEN_UNIT, "solver.temperature": AT_LEAST_0, "solver.eval_temperature": AT_LEAST_0,
+    "solver.budget": AT_LEAST_0, "solver.lagrange_init": AT_LEAST_0, "solver.lagrange_lr": AT_LEAST_0,
+    "solver.lagrange_max": AT_LEAST_0, "solver.iterations": AT_LEAST_1, "solver.risk_level": LEVEL,
+    "solver.num_quantiles": AT_LEAST_2, "solver.dp_sweeps": AT_LEAST_1,
+    "constraint.hidden": AT_LEAST_1, "constraint.learning_rate": POSITIVE, "constraint.lr_decay": LEVEL,
+    "constraint.backward_iters": AT_LEAST_1, "constraint.reg_coeff": AT_LEAST_0,
+    "constraint.target_kl_old_new": POSITIVE, "constraint.target_kl_new_old": POSITIVE,
+    "constraint.vicrl_prior": POSITIVE, "constraint.vicrl_kl_coeff": AT_LEAST_0,
+    "constraint.dropout_rate": (0, 1, True, False), "constraint.num_masks": AT_LEAST_1,
+    "constraint.entropy_coeff": AT_LEAST_0,
+    "ftg.hidden": AT_LEAST_1, "ftg.learning_rate": POSITIVE, "ftg.eps": POSITIVE, "ftg.reward_scale": POSITIVE,
+    "ftg.expert_steps": AT_LEAST_0, "ftg.nominal_steps": AT_LEAST_0, "ftg.generated": AT_LEAST_0,
+    "ftg.generated_weight": AT_LEAST_0, "ftg.sampled_actions": AT_LEAST_1, "ftg.candidates": AT_LEAST_1,
+    "ftg.batch_trajectories": AT_LEAST_0,
+    "loop.iterations": AT_LEAST_1, "loop.iterations_per_call": AT_LEAST_1, "loop.nominal_episodes": AT_LEAST_1,
+    "loop.nominal_buffer": AT_LEAST_0, "loop.eval_episodes": AT_LEAST_1, "loop.forward_updates": AT_LEAST_1,
+    "loop.max_seconds": AT_LEAST_0, "loop.updates": AT_LEAST_1, "loop.updates_per_call": AT_LEAST_1,
+    "loop.eval_cvar_level": LEVEL,
+    "expert.episodes": AT_LEAST_1, "expert.seed": AT_LEAST_0,
+    "ppo.num_envs": AT_LEAST_1, "ppo.rollout_steps": AT_LEAST_1, "ppo.epochs": AT_LEAST_1,
+    "ppo.minibatches": AT_LEAST_1, "ppo.policy_hidden": AT_LEAST_1, "ppo.critic_hidden": AT_LEAST_1,
+    "ppo.cost_critic_hidden": AT_LEAST_1, "ppo.num_quantiles": AT_LEAST_2, "ppo.huber_kappa": POSITIVE,
+    "ppo.risk_level": LEVEL, "ppo.learning_rate": POSITIVE, "ppo.gamma": OPEN_UNIT, "ppo.gae_lambda": UNIT,
+    "ppo.cost_gamma": OPEN_UNIT, "ppo.cost_gae_lambda": UNIT, "ppo.clip": POSITIVE,
+    "ppo.entropy_coef": AT_LEAST_0, "ppo.value_coef": AT_LEAST_0, "ppo.max_grad_norm": POSITIVE,
+    "ppo.target_kl": POSITIVE, "ppo.budget": AT_LEAST_0, "ppo.multiplier_init": AT_LEAST_0,
+    "ppo.multiplier_lr": AT_LEAST_0, "ppo.multiplier_max": AT_LEAST_0, "ppo.pid_gains": AT_LEAST_0,
+}  # fmt: skip
+
+
+def interval_text(bounds: tuple) -> str:
+    low, high, low_in, high_in = bounds
+    if high is None:
+        return f"{'>=' if low_in else '>'} {low}"
+    return f"{'[' if low_in else '('}{low}, {high}{']' if high_in else ')'}"
+
+
+def numeric_fields(config: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    """(dotted name, value) of every int or float field (a tuple's entries each) of a config."""
+    found = []
+    for field in dataclasses.fields(config):
+        value, name = getattr(config, field.name), prefix + field.name
+        if dataclasses.is_dataclass(value):
+            found += numeric_fields(value, name + ".")
+        elif isinstance(value, tuple):
+            found += [(name, item) for item in value if isinstance(item, (int, float)) and not isinstance(item, bool)]
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            found.append((name, value))
+    return found
+
+
+def check_finite(config: Any) -> None:
+    """Raise `ConfigError` for the first numeric field that is NaN or infinite."""
+    for name, value in numeric_fields(config):
+        if not math.isfinite(value):
+            raise ConfigError(f"{name}={value} is not a finite number")
+
+
+def check_ranges(config: Any) -> None:
+    """Raise `ConfigError` for the first numeric field outside its interval in `RANGES`."""
+    for name, value in numeric_fields(config):
+        if RANGES[name] is None:
+            continue
+        low, high, low_in, high_in = RANGES[name]
+        inside = (value >= low if low_in else value > low) and (
+            high is None or (value <= high if high_in else value < high)
+        )
+        if not inside:
+            raise ConfigError(f"{name}={value} is outside {interval_text(RANGES[name])}")
+
+
 def validate(config: TrainConfig) -> TrainConfig:
     """Raise `ConfigError` with one sentence for the first value that is not allowed."""
+    check_finite(config)
     checks = [
         (config.method in METHODS, f"method {config.method!r} is not one of {', '.join(METHODS)}"),
         (len(config.seeds) > 0, "at least one seed is needed"),
@@ -209,6 +297,7 @@ def validate(config: TrainConfig) -> TrainConfig:
         check_risk(config.solver.risk_measure, config.solver.risk_level)
     except ValueError as error:
         raise ConfigError(str(error)) from None
+    check_ranges(config)
     return config
 
 

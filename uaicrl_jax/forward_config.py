@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from uaicrl_jax.config import ConfigError, override
+from uaicrl_jax.config import ConfigError, check_finite, check_ranges, override
 from uaicrl_jax.ppo_lag import COST_CRITICS, PPOConfig
 from uaicrl_jax.risk import check_risk
 
@@ -120,19 +120,20 @@ def forward_config(task: str, noise_std: float, method: str, assignments: list[s
 
 def validate(config: ForwardConfig) -> ForwardConfig:
     """Raise `ConfigError` with one sentence for the first value that is not allowed."""
+    check_finite(config)
     ppo, loop = config.ppo, config.loop
     checks = [
         (config.method in FORWARD_METHODS, f"method {config.method!r} is not one of {', '.join(FORWARD_METHODS)}"),
         (len(config.seeds) > 0, "at least one seed is needed"),
         (len(set(config.seeds)) == len(config.seeds), f"seeds {list(config.seeds)} repeat a value"),
-        (config.env.noise_std >= 0, f"noise {config.env.noise_std} is negative; sigma must be >= 0"),
+        (config.env.noise_std >= 0, f"noise {config.env.noise_std} is negative (env.noise_std); sigma must be >= 0"),
         (ppo.cost_critic in COST_CRITICS, f"cost_critic {ppo.cost_critic!r} is not one of {', '.join(COST_CRITICS)}"),
         (ppo.multiplier_rule in ("ascent", "pid"), f"multiplier_rule {ppo.multiplier_rule!r} is not ascent or pid"),
         (0.0 < ppo.gamma < 1.0, f"gamma {ppo.gamma} is outside (0, 1)"),
         (ppo.learning_rate > 0, f"learning rate {ppo.learning_rate} must be > 0"),
         (min(ppo.num_envs, ppo.rollout_steps, ppo.epochs, ppo.minibatches) >= 1,
          "num_envs, rollout_steps, epochs and minibatches must be at least 1"),
-        ((ppo.num_envs * ppo.rollout_steps) % ppo.minibatches == 0,
+        (ppo.minibatches < 1 or (ppo.num_envs * ppo.rollout_steps) % ppo.minibatches == 0,
          f"num_envs x rollout_steps = {ppo.num_envs * ppo.rollout_steps} is not divisible by "
          f"minibatches={ppo.minibatches}"),
         (loop.updates >= 1, f"updates {loop.updates} must be at least 1"),
@@ -148,6 +149,7 @@ def validate(config: ForwardConfig) -> ForwardConfig:
         check_risk(ppo.risk_measure, ppo.risk_level)
     except ValueError as error:
         raise ConfigError(str(error)) from None
+    check_ranges(config)
     return config
 
 

@@ -1,0 +1,72 @@
+"""Every numeric config field is checked before anything compiles: finite, and inside its interval."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from uaicrl_jax.config import RANGES, ConfigError, TrainConfig, numeric_fields, validate
+from uaicrl_jax.forward_config import ForwardConfig
+from uaicrl_jax.forward_config import validate as validate_forward
+
+CONFIGS = {"train": (TrainConfig(), validate), "forward": (ForwardConfig(), validate_forward)}
+
+
+def with_value(config, dotted: str, value):
+    """`config` with the field `dotted` set to `value` (a tuple field: its first entry)."""
+    head, _, rest = dotted.partition(".")
+    current = getattr(config, head)
+    if rest:
+        return dataclasses.replace(config, **{head: with_value(current, rest, value)})
+    if isinstance(current, tuple):
+        value = (value, *current[1:])
+    return dataclasses.replace(config, **{head: value})
+
+
+def outside(bounds: tuple) -> float:
+    """A value just outside an interval of `RANGES`."""
+    low, high, low_in, _ = bounds
+    return low - 1 if low_in else low
+
+
+def cases():
+    for kind, (config, _) in CONFIGS.items():
+        for name in dict(numeric_fields(config)):
+            yield pytest.param(kind, name, id=f"{kind}:{name}")
+
+
+def test_every_numeric_field_has_a_range_and_the_defaults_are_inside():
+    for config, check in CONFIGS.values():
+        assert not [name for name, _ in numeric_fields(config) if name not in RANGES]
+        check(config)
+
+
+@pytest.mark.parametrize("kind, name", list(cases()))
+def test_a_value_outside_a_fields_range_or_not_finite_is_refused_naming_the_field(kind, name):
+    config, check = CONFIGS[kind]
+    with pytest.raises(ConfigError, match="nan|finite"):
+        check(with_value(config, name, float("nan")))
+    if RANGES[name] is None:  # checked where it is used (test_cli, test_forward_runs)
+        return
+    with pytest.raises(ConfigError) as refused:
+        check(with_value(config, name, outside(RANGES[name])))
+    text = str(refused.value)
+    short = name.rsplit(".", 1)[-1]
+    assert "\n" not in text and any(n in text for n in (name, short, short.replace("_", " "))), text
+
+
+@pytest.mark.parametrize(
+    "assignment, message",
+    [
+        ("constraint.dropout_rate=1.5", "constraint.dropout_rate=1.5 is outside \\[0, 1\\)"),
+        ("loop.nominal_buffer=-1", "loop.nominal_buffer=-1 is outside >= 0"),
+        ("solver.temperature=inf", "solver.temperature=inf is not a finite number"),
+        ("constraint.reg_coeff=nan", "constraint.reg_coeff=nan is not a finite number"),
+    ],
+)
+def test_the_values_the_issue_found_late_are_refused_before_compiling(assignment, message):
+    from uaicrl_jax.config import override
+
+    with pytest.raises(ConfigError, match=message):
+        validate(override(TrainConfig(), [assignment]))
