@@ -145,6 +145,7 @@ def test_a_damaged_checkpoint_falls_back_to_the_one_before_and_resumes_to_the_sa
     said = []
     resumed = train(tiny(tmp_path / "hit", "resume=true"), log=said.append)
     assert any(f"checkpoint {latest} is unusable" in line for line in said)
+    assert (tmp_path / "hit" / "checkpoints-unusable" / "4").is_dir()  # set aside, not deleted
     assert resumed == reference
     assert (tmp_path / "hit" / "metrics.csv").read_text() == (full / "metrics.csv").read_text()
 

@@ -12,13 +12,15 @@ number of envs beyond that state.
 
 Each checkpoint's step folder also holds `digest.sha256`, a hash of every stored array (dtype,
 shape, bytes). `restore_latest` checks it and falls back to the newest checkpoint that loads and
-matches, naming (and deleting) each one it skips: a flipped bit or a truncated file costs the
-chunks since the checkpoint before, which a resume runs again to the same result.
+matches, naming each one it skips and moving it to `checkpoints-unusable/` beside them (nothing is
+deleted): a flipped bit or a truncated file costs the chunks since the checkpoint before, which a
+resume runs again to the same result.
 """
 
 from __future__ import annotations
 
 import hashlib
+import shutil
 from pathlib import Path
 from typing import Any, Callable
 
@@ -35,6 +37,7 @@ SIMULATION_STATE = (
 
 
 DIGEST_FILE = "digest.sha256"
+UNUSABLE_DIR = "checkpoints-unusable"  # beside the checkpoints: those a resume could not use
 
 
 class Checkpoints:
@@ -72,17 +75,21 @@ class Checkpoints:
 
     def restore_latest(self, like: Any, warn: Callable[[str], None]) -> tuple[int, Any] | None:
         """(iteration, state) of the newest checkpoint that restores and matches its digest; None if
-        there is none. Each newer one that fails is named through `warn`."""
+        there is none. Each newer one that fails is named through `warn` and moved to `UNUSABLE_DIR`."""
         for iteration in sorted(self.manager.all_steps(), reverse=True):
             try:
                 return iteration, self.restore(iteration, like, warn)
-            except Exception as error:  # a truncated file or a flipped bit: delete it, try an older one
+            except Exception as error:  # a truncated file, a flipped bit, another layout: set it aside
                 reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+                aside = self.directory.parent / UNUSABLE_DIR / str(iteration)
+                aside.parent.mkdir(exist_ok=True)
+                shutil.rmtree(aside, ignore_errors=True)
+                shutil.move(self.directory / str(iteration), aside)
+                self.manager.reload()
                 warn(
-                    f"checkpoint {self.directory / str(iteration)} is unusable ({reason[:200]}); deleted, "
-                    "resuming from the one before (its iterations are run again)"
+                    f"checkpoint {self.directory / str(iteration)} is unusable ({reason[:200]}); moved to "
+                    f"{aside}, resuming from the one before (its iterations are run again)"
                 )
-                self.manager.delete(iteration)
         return None
 
     def close(self) -> None:

@@ -26,6 +26,7 @@ import envs
 from uaicrl_jax import __version__, exact, experts, icrl
 from uaicrl_jax.config import ConfigError, TrainConfig, from_dict, to_dict, validate
 from uaicrl_jax.runner import driver, plots
+from uaicrl_jax.runner.checkpoint import UNUSABLE_DIR
 from uaicrl_jax.runner.driver import TrainingError
 from uaicrl_jax.runner.logging import progress_line, read_metrics, write_json
 
@@ -96,6 +97,7 @@ def load_run_config(out: Path, cls: type = TrainConfig):
 # What a run directory holds (`run`, `forward.train`, the driver); --overwrite deletes nothing else.
 RUN_FILES = frozenset(
     {"config.json", "metrics.csv", "results.json", "timing.json", "nonfinite_chunk.csv", "checkpoints", "plots"}
+    | {UNUSABLE_DIR}
 )
 
 
