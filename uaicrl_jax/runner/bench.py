@@ -296,8 +296,8 @@ def bench_icrl(config, repeats: int) -> dict[str, Any]:
         return output
 
     states = phase("init", jax.vmap(program.init, in_axes=(0, None)), (keys, expert), 1)
-    forward = jax.vmap(program.forward, in_axes=(0, 0, None))
-    solver, _, _ = phase("forward", forward, (states.solver, states.constraint_params, params))
+    forward = jax.vmap(program.forward, in_axes=(0, 0, None, 0))
+    solver, _, _ = phase("forward", forward, (states.solver, states.constraint_params, params, states.key))
     traj = phase("sample", jax.vmap(program.sample), (solver, keys))
     datasets = jax.vmap(program.datasets, in_axes=(0, 0, None, 0))  # the replay buffer and FTG, as in a run
     _, _, expert_sets, nominal_sets, _ = phase("augment", datasets, (states, traj, expert, keys))

@@ -104,7 +104,10 @@ def digest(stored: dict[str, Any]) -> str:
     """sha256 over the stored arrays in position order: dtype, shape and bytes of each."""
     hashed = hashlib.sha256()
     for key in sorted(stored, key=int):
-        array = np.asarray(stored[key])
+        leaf = stored[key]
+        if jax.dtypes.issubdtype(leaf.dtype, jax.dtypes.prng_key):  # typed keys: their integer data
+            leaf = jax.random.key_data(leaf)
+        array = np.asarray(leaf)
         hashed.update(f"{key}:{array.dtype.str}:{array.shape};".encode())
         hashed.update(np.ascontiguousarray(array).tobytes())
     return hashed.hexdigest()
