@@ -142,20 +142,16 @@ def solve(
 
     With `spec.backup == "sampled"` each step evaluates and improves on its own `sampled_model`
     (drawn with `key`, which is then required) instead of the known model's expectations."""
-    if spec.backup == "sampled":
-        if key is None:
-            raise ValueError("solve with sampled backups needs a key")
+    sampled = spec.backup == "sampled"
+    if sampled and key is None:
+        raise ValueError("solve with sampled backups needs a key")
 
-        def sampled_step(carry, step_key):
-            return _iteration(sampled_model(model, step_key), cost_next, spec, params, carry)
+    def step(carry, step_key):
+        step_model = sampled_model(model, step_key) if sampled else model
+        return _iteration(step_model, cost_next, spec, params, carry)
 
-        state, metrics = jax.lax.scan(sampled_step, state, jax.random.split(key, spec.iterations))
-        return state, jax.tree.map(lambda m: m[-1], metrics)
-
-    def step(carry, _):
-        return _iteration(model, cost_next, spec, params, carry)
-
-    state, metrics = jax.lax.scan(step, state, None, length=spec.iterations)
+    step_keys = jax.random.split(key, spec.iterations) if sampled else None
+    state, metrics = jax.lax.scan(step, state, step_keys, length=spec.iterations)
     return state, jax.tree.map(lambda m: m[-1], metrics)
 
 

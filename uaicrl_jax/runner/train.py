@@ -96,8 +96,16 @@ def load_run_config(out: Path, cls: type = TrainConfig):
 
 # What a run directory holds (`run`, `forward.train`, the driver); --overwrite deletes nothing else.
 RUN_FILES = frozenset(
-    {"config.json", "metrics.csv", "results.json", "timing.json", "nonfinite_chunk.csv", "checkpoints", "plots"}
-    | {UNUSABLE_DIR}
+    {
+        "config.json",
+        "metrics.csv",
+        "results.json",
+        "timing.json",
+        "nonfinite_chunk.csv",
+        "checkpoints",
+        "plots",
+        UNUSABLE_DIR,
+    }
 )
 
 
