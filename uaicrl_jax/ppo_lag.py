@@ -1,8 +1,9 @@
 """PPO-Lagrangian and DLPO (paper Section 3, Algorithm 2) as one compiled update, seeds vmappable.
 
 One `update(state) -> (state, metrics)`: roll `rollout_steps` steps of `num_envs` environments with
-auto-reset, fit the observation statistics (and, with `normalize_returns`, scale reward and cost by
-the running std of their discounted returns, as the authors' VecNormalize), compute truncation-aware
+auto-reset, normalise the observations with the statistics the policy acted with (then fold the
+rollout into them for the next one; with `normalize_returns`, scale reward and cost by the running
+std of their discounted returns, as the authors' VecNormalize), compute truncation-aware
 GAE of the reward and of the cost, run `epochs` x `minibatches` clipped-surrogate steps on
 A_r - nu A_c (standardised per minibatch), then move the multiplier nu on the rollout's mean
 per-step raw cost against the budget. The metrics also report the last finished training episode
@@ -232,8 +233,11 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
             jax.random.split(rollout_key, config.rollout_steps),
         )  # batch fields: (T, E, ...)
         nonfinite_envs = jnp.sum(~jnp.all(jnp.isfinite(batch.next_obs), axis=(0, 2)))
+        # The minibatches see the observations as the policy saw them when it acted (the statistics
+        # of `state`), so the first step's importance ratios are 1; the rollout enters the
+        # statistics for the next rollout only.
+        norm = lambda obs: running_stats.normalize(state.obs_stats, obs)  # noqa: E731
         obs_stats = running_stats.update_stats(state.obs_stats, batch.obs)
-        norm = lambda obs: running_stats.normalize(obs_stats, obs)  # noqa: E731
         raw_cost = batch.cost
         batch = batch._replace(obs=norm(batch.obs), next_obs=norm(batch.next_obs))
         return_trace, return_stats = state.return_trace, state.return_stats
