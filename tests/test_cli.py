@@ -70,3 +70,33 @@ def test_config_round_trip_and_overrides():
         override(TrainConfig(), ["method"])
     with pytest.raises(ConfigError, match="no config section 'nope'"):
         override(TrainConfig(), ["nope.x=1"])
+
+
+def test_resume_refuses_changed_input_files_and_flags_it_cannot_honour(tmp_path, capsys):
+    """A resumed run continues with the inputs it started with: an edited map or expert file is
+    named and refused, and so is any option that would change the run (it was ignored)."""
+    grid, expert, out = tmp_path / "room.map", tmp_path / "room.npz", tmp_path / "run"
+    grid.write_text("S..\n.X.\n..G\n")
+    assert main(["expert", "--map", str(grid), "--episodes", "3", "--out", str(expert)]) == 0
+    assert main(["train", "--map", str(grid), "--expert", str(expert), "--out", str(out), *FAST]) == 0
+    inputs = json.loads((out / "config.json").read_text())["inputs"]
+    assert set(inputs) == {"map", "expert"} and inputs["map"]["path"] == str(grid)
+    capsys.readouterr()
+    assert main(["train", "--resume", "--out", str(out)]) == 0  # unchanged: resumes (here: already done)
+    for flags, named in (
+        (["--method", "uaicrl"], "--method"),
+        (["--seeds", "3", "--setting", "2"], "--setting, --seeds"),
+    ):
+        assert main(["train", "--resume", "--out", str(out), *flags]) == 2
+        error = capsys.readouterr().err
+        assert f"so {named} cannot be given with it" in error and error.count("\n") == 1
+    assert (
+        main(["expert", "--map", str(grid), "--episodes", "3", "--seed", "1", "--out", str(expert), "--overwrite"]) == 0
+    )
+    capsys.readouterr()
+    assert main(["train", "--resume", "--out", str(out)]) == 2
+    assert f"the expert file {str(expert)!r} is not the one" in capsys.readouterr().err
+    grid.write_text("S..\n..X\n..G\n")
+    assert main(["train", "--resume", "--out", str(out)]) == 2
+    error = capsys.readouterr().err
+    assert f"the map file {str(grid)!r} is not the one" in error and error.count("\n") == 1

@@ -186,10 +186,30 @@ def forward_train_config(args: argparse.Namespace) -> ForwardConfig:
     return forward_config(args.env, args.noise, args.method or "ppo-lag", pairs + args.set)
 
 
+# `uaicrl train` options a resumed run takes from its config.json: giving one with --resume is refused
+RESUME_FIXED = {"env": "--env", "setting": "--setting", "random_rate": "--random-rate", "map_file": "--map",
+                "noise": "--noise", "noise_mode": "--noise-mode", "physics": "--physics", "method": "--method",
+                "seeds": "--seeds", "seed": "--seed", "risk": "--risk", "risk_level": "--risk-level",
+                "expert": "--expert", "overwrite": "--overwrite"}  # fmt: skip
+
+
+def check_resume_flags(args: argparse.Namespace) -> None:
+    """Refuse options that a resumed run cannot honour (it continues with its stored config)."""
+    defaults = build_parser().parse_args(["train"])
+    given = [flag for name, flag in RESUME_FIXED.items() if getattr(args, name) != getattr(defaults, name)]
+    if given:
+        raise ConfigError(
+            f"--resume continues the run as its config.json describes, so {', '.join(given)} cannot be "
+            "given with it (only --iterations and --set loop.max_seconds=S may change); drop them or "
+            "start a new run"
+        )
+
+
 def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
     if args.resume:
         if not args.out:
             raise ConfigError("--resume needs --out, the run directory to continue")
+        check_resume_flags(args)
         cls = stored_config_class(Path(args.out))
         config = dataclasses.replace(load_run_config(Path(args.out), cls), resume=True, overwrite=False)
         length = "loop.updates" if cls is ForwardConfig else "loop.iterations"

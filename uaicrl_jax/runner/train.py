@@ -9,6 +9,7 @@ episodes with the true constraint and write `results.json` and the plots.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import platform
 import shutil
@@ -163,6 +164,33 @@ def prepare_directory(out: Path, config, length_field: str = "iterations", check
     out.mkdir(parents=True, exist_ok=True)
 
 
+def file_digest(path: str | Path) -> str:
+    """The sha256 of a file's bytes (hex)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def input_digests(config: TrainConfig, expert_path: Path | None = None) -> dict[str, dict[str, str]]:
+    """{what: {path, sha256}} of every file a run reads: the demonstrations and, if any, the map."""
+    files = {"expert": expert_path, "map": config.env.map_file}
+    return {name: {"path": str(path), "sha256": file_digest(path)} for name, path in files.items() if path}
+
+
+def check_inputs(out: Path, inputs: dict[str, dict[str, str]]) -> None:
+    """Refuse to resume a run whose input files differ from those it started with (a run started
+    before digests were recorded is not checked)."""
+    stored = json.loads((out / "config.json").read_text()).get("inputs")
+    if stored is None:
+        return
+    for name, now in inputs.items():
+        before = stored.get(name)
+        if before is not None and before["sha256"] != now["sha256"]:
+            raise TrainingError(
+                f"the {name} file {now['path']!r} is not the one {str(out)!r} started with "
+                f"(sha256 {before['sha256'][:12]}, now {now['sha256'][:12]}); resume with that file "
+                "or start a new run"
+            )
+
+
 def package_versions(names: tuple[str, ...]) -> dict[str, str]:
     """Installed version of each named distribution ("not installed" if absent)."""
     found = {}
@@ -227,10 +255,15 @@ def run(
     out = Path(config.out) if config.out else default_out(config)
     config = dataclasses.replace(config, out=str(out))
     prepare_directory(out, config, check_only=True)
+    if config.resume:  # the map first: the demonstrations are checked against it
+        check_inputs(out, input_digests(config))
 
     expert_arrays, expert_meta, expert_path = experts.load_or_make(
         env, config.expert.path, config.expert.episodes, config.expert.seed
     )
+    inputs = input_digests(config, expert_path)
+    if config.resume:
+        check_inputs(out, inputs)
     expert_batch = experts.to_batch(env, expert_arrays)
     program = build_program(config, env, expert_arrays)
     prepare_directory(out, config)  # every input has loaded: only now may --overwrite delete
@@ -246,6 +279,7 @@ def run(
         "config": to_dict(config),
         "versions": versions(),
         "expert": {"path": str(expert_path), **expert_meta},
+        "inputs": inputs,
     }
     write_json(out / "config.json", run_record)
     progress = driver.run_chunks(
