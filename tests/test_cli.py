@@ -100,3 +100,57 @@ def test_resume_refuses_changed_input_files_and_flags_it_cannot_honour(tmp_path,
     assert main(["train", "--resume", "--out", str(out)]) == 2
     error = capsys.readouterr().err
     assert f"the map file {str(grid)!r} is not the one" in error and error.count("\n") == 1
+
+
+def test_file_system_faults_get_one_sentence_and_keep_what_was_written(tmp_path, capsys, monkeypatch):
+    """A full disk at the second checkpoint ends the run with one line and exit status 1; the first
+    checkpoint stays and --resume then gives the uninterrupted run's results. A failed expert write
+    leaves the earlier file and no temporary file; a folder as the expert --out is refused."""
+    import errno
+
+    import numpy as np
+
+    from uaicrl_jax.runner import checkpoint
+
+    argv = ["train", *FAST[:2], "--iterations", "2", *FAST[4:], "--set", "loop.iterations_per_call=1"]
+    assert main([*argv, "--out", str(tmp_path / "whole")]) == 0
+    capsys.readouterr()
+    save, calls = checkpoint.Checkpoints.save, []
+
+    def full_disk_at_the_second(self, step, states):
+        calls.append(step)
+        if len(calls) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device", str(self.directory))
+        return save(self, step, states)
+
+    monkeypatch.setattr(checkpoint.Checkpoints, "save", full_disk_at_the_second)
+    cut = tmp_path / "cut"
+    assert main([*argv, "--out", str(cut)]) == 1
+    error = capsys.readouterr().err
+    assert error.startswith("uaicrl: error: could not write") and "No space left" in error and error.count("\n") == 1
+    monkeypatch.setattr(checkpoint.Checkpoints, "save", save)
+    assert main(["train", "--resume", "--out", str(cut)]) == 0
+    whole = json.loads((tmp_path / "whole" / "results.json").read_text())
+    assert json.loads((cut / "results.json").read_text()) == whole
+
+    expert = tmp_path / "e.npz"
+    assert main(["expert", "--episodes", "2", "--out", str(expert)]) == 0
+    before = expert.read_bytes()
+
+    def no_space(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(np, "savez", no_space)
+    capsys.readouterr()
+    assert main(["expert", "--episodes", "3", "--out", str(expert), "--overwrite"]) == 1
+    assert capsys.readouterr().err.count("\n") == 1
+    assert expert.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".npz") == [
+        "e.npz"
+    ]
+    for argv, message in (
+        (["expert", "--out", str(tmp_path)], "is a folder; give a file name"),
+        (["bench", "train", "--env", "gridworld"], "bench train times a continuous task"),
+    ):
+        assert main(argv) == 2
+        error = capsys.readouterr().err
+        assert message in error and error.count("\n") == 1

@@ -86,13 +86,17 @@ def generate(env, episodes: int, seed: int) -> tuple[dict, dict]:
 
 
 def save(path: str | Path, arrays: dict, meta: dict) -> Path:
-    """Write atomically (temporary file, then rename)."""
+    """Write atomically (temporary file, then rename); on failure the temporary file is removed and
+    an earlier file at `path` is left as it was."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
     os.close(handle)
-    np.savez(tmp, meta_json=np.asarray(json.dumps(meta)), **arrays)
-    os.replace(tmp, path)
+    try:
+        np.savez(tmp, meta_json=np.asarray(json.dumps(meta)), **arrays)
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
     return path
 
 

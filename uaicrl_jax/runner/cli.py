@@ -148,6 +148,11 @@ def run_bench(args: argparse.Namespace) -> None:
         config = method_config(args.method, [*pairs, f"expert.path={args.expert}", *args.set])
         bench.print_icrl_result(bench.bench_icrl(config, args.repeats), args.json)
         return
+    if args.env not in CONTINUOUS_ENVS:
+        raise ConfigError(
+            f"bench {args.target} times a continuous task ({', '.join(CONTINUOUS_ENVS)}), not {args.env!r}; "
+            "a Gridworld run's own timing is in its timing.json"
+        )
     if args.target == "train":
         result = bench.bench_train(
             args.env, args.method, args.num_envs, args.seeds, args.updates, args.repeats, args.noise,
@@ -269,6 +274,8 @@ def continuous_expert(args: argparse.Namespace, episodes: int) -> tuple[dict, di
 
 def run_expert(args: argparse.Namespace) -> None:
     out = Path(args.out)
+    if out.is_dir() or out.is_symlink():
+        raise ConfigError(f"--out {str(out)!r} is a {'folder' if out.is_dir() else 'symbolic link'}; give a file name")
     if out.exists() and not args.overwrite:
         raise ConfigError(f"{str(out)!r} already exists; pass --overwrite to replace it")
     episodes = (
@@ -310,6 +317,10 @@ def main(argv: list[str] | None = None) -> int:
     except USER_ERRORS as error:
         print(f"uaicrl: error: {error}", file=sys.stderr)
         return 2
+    except OSError as error:  # the file system refused: read-only, full, missing folder
+        where = f" {error.filename!r}" if error.filename else ""
+        print(f"uaicrl: error: could not write or read{where}: {error.strerror or error}", file=sys.stderr)
+        return 1
     return 0
 
 
