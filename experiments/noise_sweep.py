@@ -104,8 +104,8 @@ def figure(rows: list[dict], methods, settings, path: Path) -> None:
                 mean = [r[key + "_mean"] for r in line]
                 std = [r[key + "_std"] for r in line]
                 (drawn,) = ax.plot(rates, mean, marker="o", ms=3, label=method)
-                ax.fill_between(rates, [m - s for m, s in zip(mean, std)], [m + s for m, s in zip(mean, std)],
-                                color=drawn.get_color(), alpha=0.12)  # fmt: skip
+                low, high = [max(m - s, 0.0) for m, s in zip(mean, std)], [min(m + s, 1.0) for m, s in zip(mean, std)]
+                ax.fill_between(rates, low, high, color=drawn.get_color(), alpha=0.12)  # +- std, within [0, 1]
             if key == "exact_feasible_reward":
                 best = sorted({(r["random_rate"], r["optimum"]) for r in mine})
                 ax.plot([b[0] for b in best], [b[1] for b in best], "k--", lw=1.5, label="optimum")
