@@ -185,7 +185,7 @@ def test_expert_budget_lets_the_multiplier_fall_and_the_true_constraint_reach_th
 def test_uaicrl_reaches_the_goal_on_setting_3_at_a_random_rate_of_0_1(tmp_path):
     """Before the optimal experts (the Lagrangian expert never reached the goal here) and the expert
     budget, UAICRL's feasible reward in this cell was 0.000 on every seed. Now two of three seeds reach
-    0.8 of the optimum; the third crosses a wall (docs/benchmarks.md, the noise sweep, says how often)."""
+    0.8 of the optimum; the third crosses a wall (the README's noise sweep says how often)."""
     config = method_config(
         "uaicrl", ["env.setting=3", "env.random_rate=0.1", "seeds=0,1,2", "loop.eval_episodes=50", f"out={tmp_path}"]
     )
