@@ -169,9 +169,8 @@ def file_digest(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def input_digests(config: TrainConfig, expert_path: Path | None = None) -> dict[str, dict[str, str]]:
-    """{what: {path, sha256}} of every file a run reads: the demonstrations and, if any, the map."""
-    files = {"expert": expert_path, "map": config.env.map_file}
+def input_digests(**files: str | Path | None) -> dict[str, dict[str, str]]:
+    """{what: {path, sha256}} of the input files given (those that are None are left out)."""
     return {name: {"path": str(path), "sha256": file_digest(path)} for name, path in files.items() if path}
 
 
@@ -255,15 +254,17 @@ def run(
     out = Path(config.out) if config.out else default_out(config)
     config = dataclasses.replace(config, out=str(out))
     prepare_directory(out, config, check_only=True)
+    inputs = input_digests(map=config.env.map_file)
     if config.resume:  # the map first: the demonstrations are checked against it
-        check_inputs(out, input_digests(config))
+        check_inputs(out, inputs)
 
     expert_arrays, expert_meta, expert_path = experts.load_or_make(
         env, config.expert.path, config.expert.episodes, config.expert.seed
     )
-    inputs = input_digests(config, expert_path)
+    expert_input = input_digests(expert=expert_path)
     if config.resume:
-        check_inputs(out, inputs)
+        check_inputs(out, expert_input)
+    inputs |= expert_input
     expert_batch = experts.to_batch(env, expert_arrays)
     program = build_program(config, env, expert_arrays)
     prepare_directory(out, config)  # every input has loaded: only now may --overwrite delete
