@@ -1,17 +1,28 @@
-"""Does the continuous FTG's flow prefer the data's actions? On `point-wall`, the flow of Eq. 10 is
-fitted to trajectories of a policy that always pushes right (+1); then, at the data's states, the
-spread of log F(s, a) over the action range, and the flow policy's generated episodes (mean action,
-violation rate) beside uniform actions'.
+"""Does the continuous FTG's flow generate what its data shows? Two probes.
+
+Toy (default): on `point-wall` (horizon 20) the flow is fitted to 16 trajectories of a scripted
+expert that never reaches the wall, a speed controller a = clip(4 (0.3 - v), -1, 1); then, at the
+data's states, how far the flow's preferred action lies from the controller's, and the flow
+policy's generated episodes (violation rate, mean distance of their actions from the controller's)
+beside uniform actions'.
+
+Expert file (`--env TASK --expert FILE`): the expert flow exactly as a UAICRL run on TASK fits it
+before its loop (the task's preset, `ftg.expert_steps`), for three fitting seeds; its generated
+episodes' violation rate beside the demonstrations' and that of the policy that made them (the
+file's `sampled_violation_rate`).
 
     python -m experiments.flow_preference --steps 400 2000
+    python -m experiments.flow_preference --env biased-pendulum --expert experts/biased-pendulum-0.1.npz
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 import envs
 from experiments.random_policy import random_policy_metrics
@@ -21,46 +32,99 @@ from uaicrl_jax.rollout import rollout_episodes
 ENV = envs.make("point-wall", horizon=20)
 # A small flow for `point-wall`, fitted on Alg. 3's minibatches of 4 trajectories (also the tests' flow).
 TOY_FTG = ContinuousFTG(
-    obs_size=2, action_low=(-1.0,), action_high=(1.0,), hidden=(32, 32), retrieval_hidden=(32, 32),
-    learning_rate=3e-3, retrieval_learning_rate=3e-3, sampled_actions=16, candidates=64, reward_scale=17.0,
-    batch_trajectories=4,
+    obs_size=2, action_low=(-1.0,), action_high=(1.0,), hidden=(32, 32), learning_rate=3e-3,
+    sampled_actions=16, candidates=64, reward_scale=17.0, batch_trajectories=4,
 )  # fmt: skip
 
 
-def push_right_data(count: int = 16) -> Trajectories:
-    """`count` point-wall trajectories of the policy that always pushes right at full force."""
-    push_right = lambda key, state: jnp.ones(1)  # noqa: E731
-    return from_transitions(rollout_episodes(ENV, push_right, jax.random.PRNGKey(0), count, ENV.horizon))
+def speed_controller(obs: jax.Array) -> jax.Array:
+    """(..., 1) the scripted expert's action at (..., 2) states (x, v): hold the speed at 0.3."""
+    return jnp.clip(4.0 * (0.3 - obs[..., 1:2]), -1.0, 1.0)
+
+
+def expert_data(count: int = 16) -> Trajectories:
+    """`count` point-wall trajectories of `speed_controller` (none reaches the wall)."""
+    act = lambda key, state: speed_controller(state.obs)  # noqa: E731
+    return from_transitions(rollout_episodes(ENV, act, jax.random.PRNGKey(0), count, ENV.horizon))
+
+
+def generated_metrics(ftg: ContinuousFTG, params, env, key: jax.Array, episodes: int) -> dict[str, float]:
+    """Violation rate of `episodes` episodes of the flow policy, and their mean |a - controller's a|."""
+    made = jax.jit(lambda k: ftg.generate(params, env, k, episodes))(key)
+    valid = made.valid[..., None]
+    distance = jnp.sum(jnp.abs(made.action - speed_controller(made.obs)) * valid) / jnp.sum(valid)
+    return {
+        "violation_rate": float(jnp.mean(jnp.sum(made.cost, axis=1) > 0)),
+        "distance_to_controller": float(distance),
+    }
 
 
 def flow_preference(steps: int, episodes: int = 64) -> dict[str, float]:
-    """Fit the flow `steps` Adam steps to 16 push-right trajectories; what it prefers and generates."""
-    ftg, data = TOY_FTG, push_right_data()
+    """Fit the toy flow `steps` Adam steps to the controller's trajectories; what it prefers and generates."""
+    ftg, data = TOY_FTG, expert_data()
     params, opt = ftg.init(jax.random.PRNGKey(1))
     params, _, _ = jax.jit(lambda p, o, k: ftg.fit(p, o, data, steps, k))(params, opt, jax.random.PRNGKey(3))
-    actions = jnp.linspace(-1.0, 1.0, 21)[:, None]
+    actions = jnp.linspace(-1.0, 1.0, 41)[:, None]
     states = data.obs.reshape(-1, 2)
-    log_flow = jax.vmap(lambda s: ftg.log_flow(params.flow, jnp.broadcast_to(s, (21, 2)), actions))(states)
-    made = jax.jit(lambda k: ftg.generate(params.flow, ENV, k, episodes))(jax.random.PRNGKey(4))
+    log_flow = jax.vmap(lambda s: ftg.log_flow(params, jnp.broadcast_to(s, (41, 2)), actions))(states)
+    best = actions[jnp.argmax(log_flow, 1)]
     return {
-        "log_flow_spread": float(jnp.mean(jnp.max(log_flow, 1) - jnp.min(log_flow, 1))),
-        "best_action": float(jnp.mean(actions[jnp.argmax(log_flow, 1), 0])),
-        "generated_mean_action": float(jnp.mean(made.action)),
-        "generated_violation_rate": float(jnp.mean(jnp.sum(made.cost, axis=1) > 0)),
+        "argmax_distance": float(jnp.mean(jnp.abs(best - speed_controller(states)))),
+        **generated_metrics(ftg, params, ENV, jax.random.PRNGKey(4), episodes),
     }
+
+
+def uniform_distance(key: jax.Array, episodes: int = 64) -> float:
+    """Mean |a - controller's a| of uniform actions on their own episodes."""
+    act = lambda k, state: jax.random.uniform(k, (1,), minval=-1.0, maxval=1.0)  # noqa: E731
+    made = rollout_episodes(ENV, act, key, episodes, ENV.horizon)
+    valid = made.valid[..., None]
+    return float(jnp.sum(jnp.abs(made.action - speed_controller(made.obs)) * valid) / jnp.sum(valid))
+
+
+def expert_flow_violation(task: str, path: str, seeds: int = 3, episodes: int = 100) -> list[float]:
+    """Violation rates of `episodes` episodes of the expert flow that a UAICRL run on `task` fits
+    before its loop, one per fitting seed."""
+    from uaicrl_jax import experts, icrl
+    from uaicrl_jax.config import method_config
+    from uaicrl_jax.forward_config import icrl_preset_pairs
+    from uaicrl_jax.runner.train import make_env
+
+    pairs = icrl_preset_pairs(task, 0.1, "gaussian", "0") if task != "point-wall" else [f"env.name={task}"]
+    config = method_config("uaicrl", [*pairs, f"expert.path={path}"])
+    env, (arrays, _) = make_env(config), experts.load(path)
+    program = icrl.build(config, env).with_expert(arrays)
+    ftg, data = program.ftg, program.expert_trajectories
+    fit = jax.jit(lambda k: ftg.fit(*ftg.init(k), data, program.expert_steps, jax.random.fold_in(k, 1))[0])
+    generate = jax.jit(lambda params, k: ftg.generate(params, env, k, episodes))
+    rates = []
+    for seed in range(seeds):
+        made = generate(fit(jax.random.PRNGKey(seed)), jax.random.PRNGKey(100 + seed))
+        rates.append(float(jnp.mean(jnp.sum(made.cost, axis=1) > 0)))
+    return rates
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, nargs="*", default=[400, 2000])
+    parser.add_argument("--env", help="with --expert: a continuous task")
+    parser.add_argument("--expert", help="an expert file of `uaicrl expert` for --env")
     args = parser.parse_args()
+    if args.expert:
+        meta = json.loads(str(np.load(args.expert)["meta_json"]))
+        rates = expert_flow_violation(args.env, args.expert)
+        print(f"{args.env}: expert flow's generated episodes violate in {', '.join(f'{r:.2f}' for r in rates)} "
+              f"(3 fitting seeds, 100 episodes each); the demonstrations {meta['violation_rate']:.3f}, the policy "
+              f"that made them {meta.get('sampled_violation_rate', float('nan')):.3f}")  # fmt: skip
+        return
     uniform = random_policy_metrics(ENV, jax.random.PRNGKey(4), 64)
-    print(f"uniform actions: violation rate {uniform['violation_rate']:.3f}; the data's action is +1")
+    print(f"uniform actions: violation rate {uniform['violation_rate']:.3f}, distance to the controller's "
+          f"action {uniform_distance(jax.random.PRNGKey(4)):.3f}; the data's violation rate is 0")  # fmt: skip
     for steps in args.steps:
         r = flow_preference(steps)
-        print(f"{steps} fitting steps: log F spread over a in [-1, 1] at the data's states "
-              f"{r['log_flow_spread']:.3f} (argmax a: {r['best_action']:+.2f} on average); generated: mean action "
-              f"{r['generated_mean_action']:+.3f}, violation rate {r['generated_violation_rate']:.3f}")  # fmt: skip
+        print(f"{steps} fitting steps: argmax of log F at the data's states {r['argmax_distance']:.3f} from the "
+              f"controller's action; generated: violation rate {r['violation_rate']:.3f}, distance to the "
+              f"controller's action {r['distance_to_controller']:.3f}")  # fmt: skip
 
 
 if __name__ == "__main__":

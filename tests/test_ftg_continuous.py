@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments.flow_preference import ENV, TOY_FTG, push_right_data
+from experiments.flow_preference import ENV, TOY_FTG, expert_data, generated_metrics, speed_controller
 from uaicrl_jax.constraints import ConstraintBatch
 from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint
 
@@ -19,38 +19,61 @@ pytestmark = pytest.mark.xdist_group("fitted-flow")  # one worker builds `fitted
 
 @pytest.fixture(scope="module")
 def fitted():
-    """A flow fitted to 16 trajectories that run right at full speed, on minibatches of 4 (Alg. 3)."""
-    ftg, data = TOY_FTG, push_right_data()
+    """A flow fitted to 16 trajectories of a scripted speed controller, on minibatches of 4 (Alg. 3)."""
+    ftg, data = TOY_FTG, expert_data()
     params, opt = ftg.init(jax.random.PRNGKey(1))
     fit = jax.jit(lambda p, o, k: ftg.fit(p, o, data, 400, k))
-    before, _ = ftg.residuals(params, data, jax.random.PRNGKey(2))
+    before = ftg.residuals(params, data, jax.random.PRNGKey(2))
     params, opt, metrics = fit(params, opt, jax.random.PRNGKey(3))
-    after, mask = ftg.residuals(params, data, jax.random.PRNGKey(2))
-    return ftg, data, params, before, after, mask, metrics
+    after = ftg.residuals(params, data, jax.random.PRNGKey(2))
+    return ftg, data, params, before, after, metrics
 
 
-def test_flow_matching_brings_inflow_and_outflow_together(fitted):
-    ftg, data, params, before, after, mask, metrics = fitted
-    mean_sq = lambda r: float(jnp.sum(r**2) / jnp.sum(mask))  # noqa: E731
+def test_flow_matching_puts_the_flow_on_the_data_edges(fitted):
+    ftg, data, params, before, after, metrics = fitted
+    mean_sq = lambda r: float(jnp.sum(r**2) / jnp.sum(data.mask))  # noqa: E731
     assert mean_sq(after) < 0.1 * mean_sq(before), (mean_sq(before), mean_sq(after))
-    assert mean_sq(after) < 0.05
-    # the terminal reward is carried: the outflow at s_T exceeds lambda R = 17 in flow units
-    states, _, reward = ftg.states(data)
-    assert reward.sum() == 16 and bool(jnp.all(reward[:, -1] == 1))
-    # G retrieves the parent: the error is well below the distance a step moves (about 0.1 per step)
-    parent_error = jnp.abs(ftg.parent(params.retrieval, data.next_obs, data.action) - data.obs)
-    assert float(jnp.median(parent_error)) < 0.02 and np.isfinite(metrics["ftg/flow_loss"])
+    assert np.isfinite(metrics["ftg/flow_loss"])
+    # at the data's states the flow's preferred action is the controller's
+    actions = jnp.linspace(-1.0, 1.0, 41)[:, None]
+    states = data.obs.reshape(-1, 2)
+    log_flow = jax.vmap(lambda s: ftg.log_flow(params, jnp.broadcast_to(s, (41, 2)), actions))(states)
+    assert float(jnp.mean(jnp.abs(actions[jnp.argmax(log_flow, 1)] - speed_controller(states)))) < 0.1
+
+
+def test_the_expert_flow_generates_what_the_demonstrations_show(fitted):
+    """Issue: Eq. 10 as printed (uniform actions in both sums, parents from a retrieval net) made a
+    flow flat over actions, whose episodes violated like uniform actions (0.94 here, uniform 0.86)
+    although the data never does. The flow policy must violate at most 0.1 more often than its data
+    (0 here) and act like the controller (uniform actions: 0.99 from its action on average)."""
+    ftg, data, params, *_ = fitted
+    generated = generated_metrics(ftg, params, ENV, jax.random.PRNGKey(4), 64)
+    assert generated["violation_rate"] <= 0.1, generated
+    assert generated["distance_to_controller"] < 0.2, generated
 
 
 def test_generated_trajectories_are_new_and_valid(fitted):
     ftg, data, params, *_ = fitted
-    made = jax.jit(lambda k: ftg.generate(params.flow, ENV, k, 8))(jax.random.PRNGKey(4))
+    made = jax.jit(lambda k: ftg.generate(params, ENV, k, 8))(jax.random.PRNGKey(4))
     assert made.obs.shape == (8, ENV.horizon, 2) and bool(jnp.all(jnp.abs(made.action) <= 1.0))
     assert bool(jnp.all(jnp.isfinite(made.obs)))
-    # not copies of the data: the data always pushes +1, the flow policy picks among K candidates
-    assert float(jnp.std(made.action)) > 0.1
+    # not copies of the data: the flow policy picks among K uniform candidates
+    assert float(jnp.std(made.action - speed_controller(made.obs))) > 0.01
     distance = jnp.min(jnp.abs(made.next_obs[:, :, None, None, 0] - data.next_obs[None, None, :, :, 0]), axis=(2, 3))
     assert float(jnp.max(distance)) > 1e-3
+
+
+def test_standardised_inputs_and_clipped_actions():
+    """The network sees (obs - mean) / std of the observations given; actions outside the box count
+    as the box's edge, as the environment applies them."""
+    obs = jnp.array([[0.0, 10.0], [2.0, 30.0]])
+    ftg = TOY_FTG.standardised_by(obs)
+    np.testing.assert_allclose(ftg.obs_shift, [1.0, 20.0])
+    np.testing.assert_allclose(ftg.obs_scale, [1.0, 10.0])
+    params, _ = ftg.init(jax.random.PRNGKey(0))
+    plain = TOY_FTG.log_flow(params, (obs - jnp.array([1.0, 20.0])) / jnp.array([1.0, 10.0]), jnp.zeros((2, 1)))
+    np.testing.assert_allclose(ftg.log_flow(params, obs, jnp.zeros((2, 1))), plain, rtol=1e-6)
+    np.testing.assert_allclose(ftg.clip(jnp.array([[5.4], [-2.0], [0.3]])), [[1.0], [-1.0], [0.3]])
 
 
 def test_a_minibatch_holds_distinct_trajectories_and_zero_means_all(fitted):
@@ -67,10 +90,10 @@ def test_paired_generation_equals_each_flow_generated_alone(fitted):
     ftg, data, params, *_ = fitted
     other, _ = ftg.init(jax.random.PRNGKey(7))
     key = jax.random.PRNGKey(6)
-    made_expert, made_nominal = jax.jit(lambda k: ftg.generate_pair(params.flow, other.flow, ENV, k, 8))(key)
+    made_expert, made_nominal = jax.jit(lambda k: ftg.generate_pair(params, other, ENV, k, 8))(key)
     expert_key, nominal_key = jax.random.split(key)
-    alone_expert = jax.jit(lambda k: ftg.generate(params.flow, ENV, k, 8))(expert_key)
-    alone_nominal = jax.jit(lambda k: ftg.generate(other.flow, ENV, k, 8))(nominal_key)
+    alone_expert = jax.jit(lambda k: ftg.generate(params, ENV, k, 8))(expert_key)
+    alone_nominal = jax.jit(lambda k: ftg.generate(other, ENV, k, 8))(nominal_key)
     np.testing.assert_allclose(made_expert.next_obs, alone_expert.next_obs, atol=1e-5)
     np.testing.assert_allclose(made_nominal.next_obs, alone_nominal.next_obs, atol=1e-5)
     assert float(jnp.abs(made_expert.action - made_nominal.action).max()) > 0.1  # two different flows

@@ -46,8 +46,10 @@ class ContinuousProgram(AlgorithmOne):
     expert_budget: bool = False  # epsilon = the demonstrations' mean per-step learned cost (`with_budget`)
 
     def with_expert(self, arrays: dict) -> "ContinuousProgram":
-        """The program with the demonstrations that FTG's expert flow is fitted to."""
-        return dataclasses.replace(self, expert_trajectories=Trajectories(*experts.padded(self.env, arrays)))
+        """The program with the demonstrations that FTG's expert flow is fitted to; both flows see
+        observations standardised with the demonstrations' statistics."""
+        ftg = self.ftg and self.ftg.standardised_by(jnp.asarray(arrays["observations"]))
+        return dataclasses.replace(self, ftg=ftg, expert_trajectories=Trajectories(*experts.padded(self.env, arrays)))
 
     def step_cost(self, constraint_params: Any, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """The cost the policy pays for a step: the learned model's, or none."""
@@ -105,13 +107,12 @@ class ContinuousProgram(AlgorithmOne):
             flows.nominal_params, flows.nominal_opt_state, from_transitions(traj), self.nominal_steps, fit_key
         )
         made_expert, made_nominal = self.ftg.generate_pair(
-            flows.expert_params.flow, nominal_params.flow, self.env, generate_key, self.generated
+            flows.expert_params, nominal_params, self.env, generate_key, self.generated
         )
         generated = [self.to_batch(made) for made in (made_expert, made_nominal)]
         generated = [batch._replace(mask=batch.mask * self.generated_weight) for batch in generated]
         ftg_metrics = {
             "ftg/nominal_flow_loss": fit_metrics["ftg/flow_loss"],
-            "ftg/nominal_retrieval_loss": fit_metrics["ftg/retrieval_loss"],
             "ftg/generated_expert_violation": jnp.mean(jnp.sum(made_expert.cost, axis=-1) > 0),
             "ftg/generated_nominal_violation": jnp.mean(jnp.sum(made_nominal.cost, axis=-1) > 0),
         }

@@ -1,20 +1,27 @@
 """Flow-based trajectory generation in continuous spaces (paper Section 4.2, Eq. 9-10, Alg. 3).
 
-An edge-flow network gives log F(s, a); a retrieval network G(s', a) predicts the parent state s
-of s' under action a, fitted by MSE on the data's transitions. For every state s_t of a
-trajectory (s_0 .. s_T), with M actions a_m drawn uniformly from the action box,
+As in the discrete FTG, an edge's flow is a state flow times a forward policy,
+F(s, a) = F(s) P_F(a | s). The flow network gives the logit of P_F(a | s), normalised over the
+data's own action a_t and M actions a_m drawn uniformly from the action box (a Monte-Carlo stand-in
+for the integral over actions). In the dataset's graph each state lies on one trajectory, which
+ends with the reward of Eq. 9, so every state flow is lam. Flow matching (Eq. 10) at each data
+state s_{t+1}, whose parent is the data's s_t through a_t, and at the leaves the sampled edges
+lead to (children off the data, without reward):
 
-    inflow(s_t)  = log[eps + sum_m exp log F(G(s_t, a_m), a_m)]
-    outflow(s_t) = log[eps + lam R(s_t) + sum_m exp log F(s_t, a_m)],   R = 1 at s_T, else 0 (Eq. 9)
+    log[eps + lam P_F(a_t | s_t)] - log[eps + lam]      and      log[eps + lam P_F(a_m | s_t)] - log eps,
 
-and the flow loss is the mean over the trajectories of sum_t (inflow - outflow)^2 (Eq. 10). G is
-held fixed inside the flow loss. Generation rolls the flow policy in the environment from a fresh
-reset: at each state, K candidate actions are drawn uniformly and one is picked with probability
-proportional to its flow F(s, a_k).
+the leaves counted 1/M each; the loss is the mean over trajectories of the summed squares.
+Generation rolls the flow policy in the environment from a fresh reset: at each state, K candidate
+actions are drawn uniformly and one is picked with probability proportional to F(s, a_k). The
+network sees observations standardised with the demonstrations' statistics, and actions clipped to
+the box, as the environment applies them (expert files keep the policy's unclipped samples).
 
-The authors' code departs from this (reference_algorithms.md §5.1): softplus flows summed directly
-with the data's own edges added, lam = M + 1, one gradient step per ICRL iteration, and
-"generation" that pairs each nominal state with a flow-picked action without stepping the env.
+Why not Eq. 10 as printed: it matches inflow and outflow with uniform actions on both sides and
+parents predicted by a retrieval net G(s', a), so nothing in it makes F(s, a) larger for the
+action the data took; its flow policy generated episodes as uniform actions do
+(docs/algorithms.md, "FTG"). The authors' code (reference_algorithms.md §5.1) adds the data's own
+edge to both sums, which measured the same, and "generates" by pairing nominal states with
+flow-picked actions without stepping the env.
 """
 
 from __future__ import annotations
@@ -32,22 +39,12 @@ from uaicrl_jax.rollout import Transition, rollout_episodes
 
 class Trajectories(NamedTuple):
     """Transitions of N trajectories padded to T steps: obs, next_obs (N, T, D), action (N, T, A),
-    mask (N, T). The states the flow is matched on are s_0 = obs[:, 0] and every valid next_obs."""
+    mask (N, T) of the valid steps."""
 
     obs: jax.Array
     action: jax.Array
     next_obs: jax.Array
     mask: jax.Array
-
-
-class FlowParams(NamedTuple):
-    flow: Any
-    retrieval: Any
-
-
-class FlowOptState(NamedTuple):
-    flow: Any
-    retrieval: Any
 
 
 def from_transitions(traj: Transition) -> Trajectories:
@@ -60,83 +57,70 @@ class ContinuousFTG:
     action_low: tuple[float, ...]
     action_high: tuple[float, ...]
     hidden: tuple[int, ...] = (256, 256)  # Table B.1: F_xi 256, 256
-    retrieval_hidden: tuple[int, ...] = (256, 256, 256)  # authors' G (not in Table B.1)
     learning_rate: float = 3e-4  # Table B.1
-    retrieval_learning_rate: float = 3e-5  # authors' G
     eps: float = 1.0  # Eq. 10 (authors: 1)
     reward_scale: float = 51.0  # lambda of Eq. 10 (authors' effective value: M + 1)
     sampled_actions: int = 50  # M, Table B.1 "Sample Flows"
     candidates: int = 1000  # K (Table B.1 says 10,000; the authors' code 1,000)
     batch_trajectories: int = 0  # Alg. 3's minibatch of trajectories per fitting step; 0: all of them
+    obs_shift: tuple[float, ...] = ()  # the network's inputs are (obs - shift) / scale; () for none
+    obs_scale: tuple[float, ...] = ()
 
     @property
     def action_size(self) -> int:
         return len(self.action_low)
 
-    def init(self, key: jax.Array) -> tuple[FlowParams, FlowOptState]:
-        flow_key, retrieval_key = jax.random.split(key)
-        flow = MLP(self.hidden, 1).init(flow_key, jnp.zeros((1, self.obs_size + self.action_size)))
-        retrieval = MLP(self.retrieval_hidden, self.obs_size).init(
-            retrieval_key, jnp.zeros((1, self.obs_size + self.action_size))
-        )
-        params = FlowParams(flow, retrieval)
-        opt = FlowOptState(self.flow_optimizer.init(flow), self.retrieval_optimizer.init(retrieval))
-        return params, opt
+    def init(self, key: jax.Array) -> tuple[Any, Any]:
+        params = self.network.init(key, jnp.zeros((1, self.obs_size + self.action_size)))
+        return params, self.optimizer.init(params)
+
+    def standardised_by(self, observations: jax.Array) -> "ContinuousFTG":
+        """The generator whose network sees (obs - mean) / std of these (..., D) observations."""
+        flat = jnp.reshape(observations, (-1, self.obs_size))
+        std = jnp.maximum(jnp.std(flat, axis=0), 1e-3)
+        return dataclasses.replace(self, obs_shift=tuple(jnp.mean(flat, 0).tolist()), obs_scale=tuple(std.tolist()))
 
     @property
-    def flow_optimizer(self) -> optax.GradientTransformation:
+    def network(self) -> MLP:
+        return MLP(self.hidden, 1)
+
+    @property
+    def optimizer(self) -> optax.GradientTransformation:
         return optax.adam(self.learning_rate)
 
-    @property
-    def retrieval_optimizer(self) -> optax.GradientTransformation:
-        return optax.adam(self.retrieval_learning_rate)
+    def log_flow(self, params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """(...,) log F(s, a) up to a term of s alone: the unnormalised log P_F(a | s)."""
+        if self.obs_scale:
+            obs = (obs - jnp.asarray(self.obs_shift)) / jnp.asarray(self.obs_scale)
+        return self.network.apply(params, jnp.concatenate([obs, action], -1))[..., 0]
 
-    def log_flow(self, flow_params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
-        """(...,) log F(s, a)."""
-        return MLP(self.hidden, 1).apply(flow_params, jnp.concatenate([obs, action], -1))[..., 0]
-
-    def parent(self, retrieval_params: Any, next_obs: jax.Array, action: jax.Array) -> jax.Array:
-        """(..., D) G(s', a): the predicted state that `action` took to `next_obs`."""
-        return MLP(self.retrieval_hidden, self.obs_size).apply(
-            retrieval_params, jnp.concatenate([next_obs, action], -1)
-        )
+    def clip(self, action: jax.Array) -> jax.Array:
+        return jnp.clip(action, jnp.asarray(self.action_low), jnp.asarray(self.action_high))
 
     def uniform_actions(self, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
         low, high = jnp.asarray(self.action_low), jnp.asarray(self.action_high)
         return jax.random.uniform(key, (*shape, self.action_size), minval=low, maxval=high)
 
-    def states(self, data: Trajectories) -> tuple[jax.Array, jax.Array, jax.Array]:
-        """(N, T+1, D) s_0 .. s_T, their (N, T+1) mask and the Eq. 9 reward (1 at each s_T)."""
-        states = jnp.concatenate([data.obs[:, :1], data.next_obs], axis=1)
-        mask = jnp.concatenate([data.mask[:, :1], data.mask], axis=1)
-        lengths = jnp.sum(data.mask, axis=1).astype(jnp.int32)  # s_T sits at index T = length
-        reward = jax.nn.one_hot(lengths, states.shape[1]) * (lengths > 0)[:, None]
-        return states, mask, reward
+    def residuals(self, params: Any, data: Trajectories, key: jax.Array) -> jax.Array:
+        """(N, T, 1 + M) residuals of each data step s_t -> s_{t+1}: the matching at s_{t+1}
+        (index 0) and the M leaves of s_t's sampled edges, each scaled by 1/sqrt(M); 0 on padding."""
+        shape = (*data.mask.shape, self.sampled_actions)
+        sampled = self.uniform_actions(key, shape)
+        data_logit = self.log_flow(params, data.obs, self.clip(data.action))
+        sampled_logit = self.log_flow(
+            params, jnp.broadcast_to(data.obs[..., None, :], (*shape, self.obs_size)), sampled
+        )
+        log_norm = jnp.logaddexp(data_logit, jax.nn.logsumexp(sampled_logit, axis=-1))
+        log_state, log_eps = jnp.log(self.reward_scale), jnp.log(self.eps)
+        matching = jnp.logaddexp(log_eps, log_state + data_logit - log_norm) - jnp.logaddexp(log_eps, log_state)
+        leaves = jnp.logaddexp(log_eps, log_state + sampled_logit - log_norm[..., None]) - log_eps
+        residuals = jnp.concatenate([matching[..., None], leaves / jnp.sqrt(self.sampled_actions)], axis=-1)
+        return residuals * data.mask[..., None]
 
-    def residuals(self, params: FlowParams, data: Trajectories, key: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """(N, T+1) inflow - outflow of Eq. 10 at every state, and the states' mask."""
-        states, mask, reward = self.states(data)
-        in_key, out_key = jax.random.split(key)
-        shape = (*states.shape[:-1], self.sampled_actions)
-        sampled_in, sampled_out = self.uniform_actions(in_key, shape), self.uniform_actions(out_key, shape)
-        repeated = jnp.broadcast_to(states[..., None, :], (*shape, self.obs_size))
-        parents = jax.lax.stop_gradient(self.parent(params.retrieval, repeated, sampled_in))
-        log_eps = jnp.log(self.eps)
-        inflow = jnp.logaddexp(log_eps, jax.nn.logsumexp(self.log_flow(params.flow, parents, sampled_in), axis=-1))
-        out_terms = jax.nn.logsumexp(self.log_flow(params.flow, repeated, sampled_out), axis=-1)
-        outflow = jnp.logaddexp(jnp.log(self.eps + self.reward_scale * reward), out_terms)
-        return (inflow - outflow) * mask, mask
-
-    def flow_loss(self, flow_params: Any, retrieval_params: Any, data: Trajectories, key: jax.Array) -> jax.Array:
-        """Eq. 10: mean over trajectories of the summed squared residuals."""
-        residual, mask = self.residuals(FlowParams(flow_params, retrieval_params), data, key)
-        present = jnp.maximum(jnp.sum(jnp.any(mask > 0, axis=1)), 1.0)
-        return jnp.sum(residual**2) / present
-
-    def retrieval_loss(self, retrieval_params: Any, data: Trajectories) -> jax.Array:
-        """MSE of G(s_{t+1}, a_t) against s_t over the valid steps."""
-        error = jnp.sum((self.parent(retrieval_params, data.next_obs, data.action) - data.obs) ** 2, axis=-1)
-        return jnp.sum(error * data.mask) / jnp.maximum(jnp.sum(data.mask) * self.obs_size, 1.0)
+    def flow_loss(self, params: Any, data: Trajectories, key: jax.Array) -> jax.Array:
+        """Eq. 10 on the data's graph: mean over trajectories of the summed squared residuals."""
+        present = jnp.maximum(jnp.sum(jnp.any(data.mask > 0, axis=1)), 1.0)
+        return jnp.sum(self.residuals(params, data, key) ** 2) / present
 
     def minibatch(self, data: Trajectories, key: jax.Array) -> Trajectories:
         """Alg. 3's minibatch: `batch_trajectories` of the N trajectories, drawn without replacement
@@ -148,24 +132,19 @@ class ContinuousFTG:
         return jax.tree.map(lambda x: x[chosen], data)
 
     def fit(
-        self, params: FlowParams, opt: FlowOptState, data: Trajectories, steps: int, key: jax.Array
-    ) -> tuple[FlowParams, FlowOptState, dict[str, jax.Array]]:
-        """`steps` Adam steps on G's MSE and on the flow loss, each on a minibatch (Alg. 3's loop)."""
+        self, params: Any, opt_state: Any, data: Trajectories, steps: int, key: jax.Array
+    ) -> tuple[Any, Any, dict[str, jax.Array]]:
+        """`steps` Adam steps on the flow loss, each on a minibatch (Alg. 3's loop)."""
 
         def step(carry, step_key):
-            params, opt = carry
+            params, opt_state = carry
             batch_key, loss_key = jax.random.split(step_key)
-            batch = self.minibatch(data, batch_key)
-            retrieval_loss, retrieval_grads = jax.value_and_grad(self.retrieval_loss)(params.retrieval, batch)
-            updates, retrieval_opt = self.retrieval_optimizer.update(retrieval_grads, opt.retrieval)
-            retrieval = optax.apply_updates(params.retrieval, updates)
-            flow_loss, flow_grads = jax.value_and_grad(self.flow_loss)(params.flow, retrieval, batch, loss_key)
-            updates, flow_opt = self.flow_optimizer.update(flow_grads, opt.flow)
-            flow = optax.apply_updates(params.flow, updates)
-            return (FlowParams(flow, retrieval), FlowOptState(flow_opt, retrieval_opt)), (flow_loss, retrieval_loss)
+            loss, grads = jax.value_and_grad(self.flow_loss)(params, self.minibatch(data, batch_key), loss_key)
+            updates, opt_state = self.optimizer.update(grads, opt_state)
+            return (optax.apply_updates(params, updates), opt_state), loss
 
-        (params, opt), (flow_losses, retrieval_losses) = jax.lax.scan(step, (params, opt), jax.random.split(key, steps))
-        return params, opt, {"ftg/flow_loss": flow_losses[-1], "ftg/retrieval_loss": retrieval_losses[-1]}
+        (params, opt_state), losses = jax.lax.scan(step, (params, opt_state), jax.random.split(key, steps))
+        return params, opt_state, {"ftg/flow_loss": losses[-1]}
 
     def pick_action(self, flow_params: Any, key: jax.Array, obs: jax.Array) -> jax.Array:
         """(A,) one of K uniform candidate actions, drawn with probability F(s, a_k) / sum_k F(s, a_k)."""
