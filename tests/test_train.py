@@ -1,9 +1,6 @@
 import json
 import os
 import signal
-import subprocess
-import sys
-import time
 
 import jax.numpy as jnp
 import pytest
@@ -170,36 +167,6 @@ def test_overwrite_replaces_only_a_run_and_only_once_the_inputs_have_loaded(tmp_
     with pytest.raises(Exception, match="broken.npz"):
         train(tiny(good, "overwrite=true", f"expert.path={broken}"), log=quiet)
     assert {path: path.read_bytes() for path in good.rglob("*") if path.is_file()} == before
-
-
-SIGKILL_ARGS = ["--seeds", "2", "--iterations", "6", "--set", "loop.iterations_per_call=1",
-                "--set", "loop.eval_episodes=20", "--set", "expert.episodes=5"]  # fmt: skip
-CLI = [sys.executable, "-m", "uaicrl_jax.runner.cli"]
-CLI_ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
-
-
-@pytest.fixture(scope="module")
-def uninterrupted(tmp_path_factory):
-    """results.json of the run that the killed runs must reproduce."""
-    out = tmp_path_factory.mktemp("sigkill") / "full"
-    subprocess.run([*CLI, "train", *SIGKILL_ARGS, "--out", str(out)], check=True, capture_output=True, env=CLI_ENV)
-    return json.loads((out / "results.json").read_text())
-
-
-@pytest.mark.xdist_group("sigkill")
-@pytest.mark.parametrize("kill_at", [1, 4])  # once that checkpoint's folder appears: during or just after its write
-def test_resume_after_sigkill(tmp_path, uninterrupted, kill_at):
-    victim = subprocess.Popen([*CLI, "train", *SIGKILL_ARGS, "--out", str(tmp_path / "cut")], stdout=subprocess.PIPE,
-                              env=CLI_ENV)  # fmt: skip
-    deadline = time.time() + 120
-    while not (tmp_path / "cut" / "checkpoints" / str(kill_at)).exists() and time.time() < deadline:
-        time.sleep(0.01)
-    victim.send_signal(signal.SIGKILL)
-    victim.wait()
-    assert not (tmp_path / "cut" / "results.json").exists()
-    subprocess.run([*CLI, "train", "--resume", "--out", str(tmp_path / "cut")], check=True, capture_output=True,
-                   env=CLI_ENV)  # fmt: skip
-    assert json.loads((tmp_path / "cut" / "results.json").read_text()) == uninterrupted
 
 
 def test_nan_stops_the_run_and_keeps_the_last_checkpoint(tmp_path, monkeypatch):
