@@ -19,7 +19,7 @@ the box, as the environment applies them (expert files keep the policy's unclipp
 Why not Eq. 10 as printed: it matches inflow and outflow with uniform actions on both sides and
 parents predicted by a retrieval net G(s', a), so nothing in it makes F(s, a) larger for the
 action the data took; its flow policy generated episodes as uniform actions do
-(docs/algorithms.md, "FTG"). The authors' code (reference_algorithms.md §5.1) adds the data's own
+(docs/algorithms.md, "Continuous FTG"). The authors' code (reference_algorithms.md §5.1) adds the data's own
 edge to both sums, which measured the same, and "generates" by pairing nominal states with
 flow-picked actions without stepping the env.
 """
