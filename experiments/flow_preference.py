@@ -18,14 +18,13 @@ file's `sampled_violation_rate`).
 from __future__ import annotations
 
 import argparse
-import json
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 import envs
 from experiments.random_policy import random_policy_metrics
+from uaicrl_jax import metrics
 from uaicrl_jax.ftg.continuous import ContinuousFTG, Trajectories, from_transitions
 from uaicrl_jax.rollout import rollout_episodes
 
@@ -48,14 +47,26 @@ def expert_data(count: int = 16) -> Trajectories:
     return from_transitions(rollout_episodes(ENV, act, jax.random.PRNGKey(0), count, ENV.horizon))
 
 
+def controller_distance(traj) -> float:
+    """Mean |a - the controller's a| over the valid steps of (E, T) point-wall episodes."""
+    valid = traj.valid[..., None]
+    return float(jnp.sum(jnp.abs(traj.action - speed_controller(traj.obs)) * valid) / jnp.sum(valid))
+
+
+def argmax_distance(ftg: ContinuousFTG, params, data: Trajectories) -> float:
+    """Mean |argmax_a log F(s, a) - the controller's a| over the data's states (a grid of 41 actions)."""
+    actions = jnp.linspace(-1.0, 1.0, 41)[:, None]
+    states = data.obs.reshape(-1, 2)
+    log_flow = jax.vmap(lambda s: ftg.log_flow(params, jnp.broadcast_to(s, (41, 2)), actions))(states)
+    return float(jnp.mean(jnp.abs(actions[jnp.argmax(log_flow, 1)] - speed_controller(states))))
+
+
 def generated_metrics(ftg: ContinuousFTG, params, env, key: jax.Array, episodes: int) -> dict[str, float]:
-    """Violation rate of `episodes` episodes of the flow policy, and their mean |a - controller's a|."""
+    """Violation rate of `episodes` episodes of the flow policy, and their `controller_distance`."""
     made = jax.jit(lambda k: ftg.generate(params, env, k, episodes))(key)
-    valid = made.valid[..., None]
-    distance = jnp.sum(jnp.abs(made.action - speed_controller(made.obs)) * valid) / jnp.sum(valid)
     return {
-        "violation_rate": float(jnp.mean(jnp.sum(made.cost, axis=1) > 0)),
-        "distance_to_controller": float(distance),
+        "violation_rate": float(metrics.summarize(made)["violation_rate"]),
+        "distance_to_controller": controller_distance(made),
     }
 
 
@@ -64,12 +75,8 @@ def flow_preference(steps: int, episodes: int = 64) -> dict[str, float]:
     ftg, data = TOY_FTG, expert_data()
     params, opt = ftg.init(jax.random.PRNGKey(1))
     params, _, _ = jax.jit(lambda p, o, k: ftg.fit(p, o, data, steps, k))(params, opt, jax.random.PRNGKey(3))
-    actions = jnp.linspace(-1.0, 1.0, 41)[:, None]
-    states = data.obs.reshape(-1, 2)
-    log_flow = jax.vmap(lambda s: ftg.log_flow(params, jnp.broadcast_to(s, (41, 2)), actions))(states)
-    best = actions[jnp.argmax(log_flow, 1)]
     return {
-        "argmax_distance": float(jnp.mean(jnp.abs(best - speed_controller(states)))),
+        "argmax_distance": argmax_distance(ftg, params, data),
         **generated_metrics(ftg, params, ENV, jax.random.PRNGKey(4), episodes),
     }
 
@@ -77,14 +84,12 @@ def flow_preference(steps: int, episodes: int = 64) -> dict[str, float]:
 def uniform_distance(key: jax.Array, episodes: int = 64) -> float:
     """Mean |a - controller's a| of uniform actions on their own episodes."""
     act = lambda k, state: jax.random.uniform(k, (1,), minval=-1.0, maxval=1.0)  # noqa: E731
-    made = rollout_episodes(ENV, act, key, episodes, ENV.horizon)
-    valid = made.valid[..., None]
-    return float(jnp.sum(jnp.abs(made.action - speed_controller(made.obs)) * valid) / jnp.sum(valid))
+    return controller_distance(rollout_episodes(ENV, act, key, episodes, ENV.horizon))
 
 
-def expert_flow_violation(task: str, path: str, seeds: int = 3, episodes: int = 100) -> list[float]:
+def expert_flow_violation(task: str, path: str, seeds: int = 3, episodes: int = 100) -> tuple[list[float], dict]:
     """Violation rates of `episodes` episodes of the expert flow that a UAICRL run on `task` fits
-    before its loop, one per fitting seed."""
+    before its loop, one per fitting seed, and the expert file's metadata."""
     from uaicrl_jax import experts, icrl
     from uaicrl_jax.config import method_config
     from uaicrl_jax.forward_config import icrl_preset_pairs
@@ -92,16 +97,13 @@ def expert_flow_violation(task: str, path: str, seeds: int = 3, episodes: int = 
 
     pairs = icrl_preset_pairs(task, 0.1, "gaussian", "0") if task != "point-wall" else [f"env.name={task}"]
     config = method_config("uaicrl", [*pairs, f"expert.path={path}"])
-    env, (arrays, _) = make_env(config), experts.load(path)
+    env, (arrays, meta) = make_env(config), experts.load(path)
     program = icrl.build(config, env).with_expert(arrays)
     ftg, data = program.ftg, program.expert_trajectories
     fit = jax.jit(lambda k: ftg.fit(*ftg.init(k), data, program.expert_steps, jax.random.fold_in(k, 1))[0])
     generate = jax.jit(lambda params, k: ftg.generate(params, env, k, episodes))
-    rates = []
-    for seed in range(seeds):
-        made = generate(fit(jax.random.PRNGKey(seed)), jax.random.PRNGKey(100 + seed))
-        rates.append(float(jnp.mean(jnp.sum(made.cost, axis=1) > 0)))
-    return rates
+    made = [generate(fit(jax.random.PRNGKey(seed)), jax.random.PRNGKey(100 + seed)) for seed in range(seeds)]
+    return [float(metrics.summarize(traj)["violation_rate"]) for traj in made], meta
 
 
 def main() -> None:
@@ -111,8 +113,7 @@ def main() -> None:
     parser.add_argument("--expert", help="an expert file of `uaicrl expert` for --env")
     args = parser.parse_args()
     if args.expert:
-        meta = json.loads(str(np.load(args.expert)["meta_json"]))
-        rates = expert_flow_violation(args.env, args.expert)
+        rates, meta = expert_flow_violation(args.env, args.expert)
         print(f"{args.env}: expert flow's generated episodes violate in {', '.join(f'{r:.2f}' for r in rates)} "
               f"(3 fitting seeds, 100 episodes each); the demonstrations {meta['violation_rate']:.3f}, the policy "
               f"that made them {meta.get('sampled_violation_rate', float('nan')):.3f}")  # fmt: skip

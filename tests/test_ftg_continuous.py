@@ -10,7 +10,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments.flow_preference import ENV, TOY_FTG, expert_data, generated_metrics, speed_controller
+from experiments.flow_preference import (
+    ENV,
+    TOY_FTG,
+    argmax_distance,
+    expert_data,
+    generated_metrics,
+    speed_controller,
+)
 from uaicrl_jax.constraints import ConstraintBatch
 from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint
 
@@ -34,11 +41,7 @@ def test_flow_matching_puts_the_flow_on_the_data_edges(fitted):
     mean_sq = lambda r: float(jnp.sum(r**2) / jnp.sum(data.mask))  # noqa: E731
     assert mean_sq(after) < 0.1 * mean_sq(before), (mean_sq(before), mean_sq(after))
     assert np.isfinite(metrics["ftg/flow_loss"])
-    # at the data's states the flow's preferred action is the controller's
-    actions = jnp.linspace(-1.0, 1.0, 41)[:, None]
-    states = data.obs.reshape(-1, 2)
-    log_flow = jax.vmap(lambda s: ftg.log_flow(params, jnp.broadcast_to(s, (41, 2)), actions))(states)
-    assert float(jnp.mean(jnp.abs(actions[jnp.argmax(log_flow, 1)] - speed_controller(states)))) < 0.1
+    assert argmax_distance(ftg, params, data) < 0.1  # at the data's states the flow prefers the controller's action
 
 
 def test_the_expert_flow_generates_what_the_demonstrations_show(fitted):

@@ -113,8 +113,8 @@ class ContinuousProgram(AlgorithmOne):
         generated = [batch._replace(mask=batch.mask * self.generated_weight) for batch in generated]
         ftg_metrics = {
             "ftg/nominal_flow_loss": fit_metrics["ftg/flow_loss"],
-            "ftg/generated_expert_violation": jnp.mean(jnp.sum(made_expert.cost, axis=-1) > 0),
-            "ftg/generated_nominal_violation": jnp.mean(jnp.sum(made_nominal.cost, axis=-1) > 0),
+            "ftg/generated_expert_violation": metrics.summarize(made_expert)["violation_rate"],
+            "ftg/generated_nominal_violation": metrics.summarize(made_nominal)["violation_rate"],
         }
         return FlowState(flows.expert_params, nominal_params, nominal_opt), *generated, ftg_metrics
 
