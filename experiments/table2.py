@@ -60,8 +60,8 @@ BLOCKS = (  # (key, title, paper's number beside it)
 RATES = (0.01, 0.001)
 SETTINGS = (1, 2, 3)
 # The forward solver of every cell: ours (expectations under the known model) or the authors'
-# (one sampled successor per backup, gamma 0.7, greedy, multiplier from 0.1 with step 0.1 and cap 1;
-# reference_algorithms.md §6, §8.3).
+# (one sampled successor per backup, gamma 0.7, greedy, multiplier from 0.1 with step 0.1 and cap 1,
+# the last iteration returned; reference_algorithms.md §6, §8.3).
 SOLVERS = {
     "known": (),
     "authors": (
@@ -71,6 +71,7 @@ SOLVERS = {
         "solver.lagrange_init=0.1",
         "solver.lagrange_lr=0.1",
         "solver.lagrange_max=1",
+        "loop.selection=last",
     ),
 }
 

@@ -1,6 +1,10 @@
 """The Gridworld under transition noise: exact outcomes, the ceiling, the experts, constraint recovery,
-the expert budget, the expected-entry view, and UAICRL at a random rate of 0.1 on setting 3."""
+the expert budget, the expected-entry view, the iteration a run returns, and UAICRL at higher random
+rates."""
 
+import dataclasses
+
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -8,7 +12,7 @@ import pytest
 
 import envs
 from envs import gridworld
-from uaicrl_jax import exact, experts, icrl, metrics, rollout, tabular
+from uaicrl_jax import exact, experts, icrl, metrics, policy_iteration, rollout, tabular
 from uaicrl_jax.config import method_config
 from uaicrl_jax.runner.train import run, train
 
@@ -182,17 +186,67 @@ def test_expert_budget_lets_the_multiplier_fall_and_the_true_constraint_reach_th
 
 
 @pytest.mark.xdist_group("uaicrl-noise")
-def test_uaicrl_reaches_the_goal_on_setting_3_at_a_random_rate_of_0_1(tmp_path):
-    """Before the optimal experts (the Lagrangian expert never reached the goal here) and the expert
-    budget, UAICRL's feasible reward in this cell was 0.000 on every seed. Now two of three seeds reach
-    0.8 of the optimum; the third crosses a wall (the README's noise sweep says how often)."""
+@pytest.mark.parametrize("setting, rate, seeds", [(3, 0.1, "0,1,2"), (2, 0.05, "2,3,4")])
+def test_uaicrl_reaches_the_goal_at_higher_random_rates_on_every_seed(tmp_path, setting, rate, seeds):
+    """Returning the last iteration, these seeds ended in a policy that crosses a wall (setting 2:
+    feasible reward 0.04 / 0.006 / 0.006; setting 3: one seed of the three), because the loop
+    oscillates between a constraint that closes the wall and one that leaves it affordable. The
+    iteration whose policy best reproduces the demonstrations (`loop.selection=likelihood`) is near
+    the optimum on every seed."""
     config = method_config(
-        "uaicrl", ["env.setting=3", "env.random_rate=0.1", "seeds=0,1,2", "loop.eval_episodes=50", f"out={tmp_path}"]
-    )
+        "uaicrl",
+        [f"env.setting={setting}", f"env.random_rate={rate}", f"seeds={seeds}", "loop.eval_episodes=20",
+         f"out={tmp_path}"],
+    )  # fmt: skip
     results = train(config, log=lambda _: None)
     feasible = [row["exact_feasible_reward"] for row in results["per_seed"]]
-    assert sum(value > 0.8 * results["optimal_feasible_reward"] for value in feasible) >= 2, feasible
+    assert min(feasible) > 0.8 * results["optimal_feasible_reward"], feasible
     assert results["summary"]["recall"]["mean"] > 0.9  # the learned cost marks the walls
+
+
+def test_expert_loglik_of_a_policy_in_closed_form():
+    """mean_t log pi(a_t | s_t) over the demonstrations' steps: with pi(0 | s) = q everywhere and the
+    rest spread evenly, it is f log q + (1 - f) log((1 - q) / 7), f the share of steps taking action 0."""
+    env = envs.make("gridworld", setting=1, random_rate=0.05)
+    program = icrl.build(method_config("uaicrl"), env)
+    arrays, _, _ = experts.load_or_make(env, None, 20, 0)
+    expert = experts.to_batch(env, arrays)
+    q = 0.6
+    policy = jnp.full((env.num_states, 8), (1 - q) / 7).at[:, 0].set(q)
+    state = policy_iteration.init_state(program.model, program.solver_spec, 1.0).replace(policy=policy)
+    share = float(jnp.sum(expert.action[..., 0] * expert.mask) / jnp.sum(expert.mask))
+    expected = share * np.log(q) + (1 - share) * np.log((1 - q) / 7)
+    assert float(program.expert_loglik(state, expert)) == pytest.approx(expected, rel=1e-5)
+
+
+def test_selection_returns_the_iteration_whose_policy_best_reproduces_the_demonstrations():
+    """Stepping the loop by hand: the returned state holds the constraint that the best-scoring
+    iteration's forward step solved for and that step's solver state; with `last`, the last state."""
+    env = envs.make("gridworld", setting=2, random_rate=0.05)
+    tiny = ["loop.nominal_episodes=6", "constraint.backward_iters=3", "solver.iterations=3", "ftg.expert_steps=10",
+            "ftg.nominal_steps=3", "ftg.generated=3"]  # fmt: skip
+    program = icrl.build(method_config("uaicrl", tiny), env)
+    arrays, _, _ = experts.load_or_make(env, None, 5, 0)
+    expert = experts.to_batch(env, arrays)
+    params = icrl.dynamic_params(method_config("uaicrl", tiny))
+    state = program.init(jax.random.PRNGKey(0), expert)
+    step = jax.jit(program.iteration)
+    scores, constraints, solvers = [], [], []
+    for _ in range(6):
+        constraints.append(state.constraint_params)
+        state, step_metrics = step(state, params, expert)
+        scores.append(float(step_metrics["select/expert_loglik"]))
+        solvers.append(state.solver)
+        assert float(step_metrics["select/best_expert_loglik"]) == pytest.approx(max(scores))
+        assert int(step_metrics["select/best_iteration"]) == int(np.argmax(scores)) + 1
+    best = int(np.argmax(scores))
+    assert len(set(scores)) > 1 and best < len(scores) - 1  # the check means something: not the last one
+    returned = program.returned(state)
+    chex.assert_trees_all_equal(returned.constraint_params, constraints[best])
+    chex.assert_trees_all_equal(returned.solver, solvers[best])
+    without = dataclasses.replace(program, selection="last")
+    last = without.init(jax.random.PRNGKey(0), expert)
+    assert last.selected is None and without.returned(last) is last
 
 
 def test_noise_sweep_table_and_figure_from_rows(tmp_path):

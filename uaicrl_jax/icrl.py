@@ -30,7 +30,7 @@ from flax import struct
 from uaicrl_jax import exact, metrics, policy_iteration, rollout, tabular
 from uaicrl_jax.config import FTGConfig, TrainConfig
 from uaicrl_jax.constraints import ConstraintBatch, ICRLConstraint
-from uaicrl_jax.constraints.base import join, present, scale_learning_rate
+from uaicrl_jax.constraints.base import join, masked_mean, present, scale_learning_rate
 from uaicrl_jax.constraints.bc2l import BC2LConstraint
 from uaicrl_jax.constraints.gacl import GACLDiscriminator
 from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint
@@ -78,6 +78,18 @@ class FlowState:
 
 
 @struct.dataclass
+class Selected:
+    """The iteration a run returns (`selection="likelihood"`): its number (1-based; 0 before the
+    first), the demonstrations' log-likelihood under its policy, the constraint its forward step
+    solved for and the solver state that step ended with."""
+
+    iteration: jax.Array
+    score: jax.Array
+    constraint_params: Any
+    solver: Any
+
+
+@struct.dataclass
 class LoopState:
     solver: policy_iteration.SolverState
     constraint_params: Any
@@ -86,6 +98,7 @@ class LoopState:
     nominal_buffer: ConstraintBatch | None  # the last `buffer_size` nominal trajectories
     key: jax.Array
     iteration: jax.Array
+    selected: Selected | None = None  # None: the run returns its last iteration
 
 
 @struct.dataclass
@@ -147,6 +160,17 @@ class AlgorithmOne:
         # SAMPLE nominal trajectories with the current policy
         traj = self.sample(solver_state, rollout_key)
         step_metrics = {**metrics.summarize(traj, "train/"), **solver_metrics}
+        selected = state.selected
+        if selected is not None:  # keep the iteration whose policy best reproduces the demonstrations
+            score = self.expert_loglik(solver_state, expert)
+            better = score > selected.score
+            candidate = Selected(state.iteration + 1, score, state.constraint_params, solver_state)
+            selected = jax.tree.map(lambda new, old: jnp.where(better, new, old), candidate, selected)
+            step_metrics |= {
+                "select/expert_loglik": score,
+                "select/best_expert_loglik": selected.score,
+                "select/best_iteration": selected.iteration,
+            }
         step_metrics["train/env_steps"] = jnp.sum(traj.valid) + forward_steps
 
         # AUGMENT (FTG) and BACKWARD: constraint inference
@@ -161,8 +185,21 @@ class AlgorithmOne:
             step_metrics.update(ftg_metrics | fit_metrics)
             step_metrics.update(self.model_metrics(constraint_params, expert))
 
-        new_state = LoopState(solver_state, constraint_params, opt_state, flows, buffer, key, state.iteration + 1)
+        new_state = LoopState(
+            solver_state, constraint_params, opt_state, flows, buffer, key, state.iteration + 1, selected
+        )
         return new_state, step_metrics
+
+    def expert_loglik(self, solver_state: Any, expert: ConstraintBatch) -> jax.Array:
+        """Mean log-probability of the demonstrations' actions under the forward policy."""
+        raise NotImplementedError(f"{type(self).__name__} has no selection by likelihood")
+
+    def returned(self, state: LoopState) -> LoopState:
+        """The state a run returns: its last, or with selection the selected iteration's constraint
+        and solver (the rest, e.g. the flows, stays the last)."""
+        if state.selected is None:
+            return state
+        return state.replace(constraint_params=state.selected.constraint_params, solver=state.selected.solver)
 
     def datasets(self, state: LoopState, traj: rollout.Transition, expert: ConstraintBatch, flow_key: jax.Array):
         """The expert and nominal sets that the constraint is fitted to: the demonstrations and the
@@ -213,6 +250,7 @@ class Program(AlgorithmOne):
     buffer_size: int = 0  # nominal replay buffer (trajectories); 0: only the iteration's own
     expected_entries: bool = False  # fit to the expected entered cell of each step (`fit_view`)
     expert_budget: bool = False  # epsilon = the demonstrations' own expected cost (`with_budget`)
+    selection: str = "last"  # the iteration a run returns: last | likelihood (`expert_loglik`)
     final_solve_rule: str = "continue"  # `final_solve`: continue the primal-dual steps | feasible
     eval_temperature: float = 0.0  # of the returned policy, whose cost `final_solve_rule=feasible` checks
 
@@ -253,15 +291,26 @@ class Program(AlgorithmOne):
             )
             flows = FlowState(expert_params, *self.ftg.init(nominal_key))
         buffer = self.empty_buffer(self.env.num_states)
+        solver = policy_iteration.init_state(self.model, self.solver_spec, multiplier)
+        selected = None
+        if self.selection == "likelihood" and self.method.cost_source == "learned":
+            selected = Selected(jnp.zeros((), jnp.int32), jnp.float32(-jnp.inf), params, solver)
         return LoopState(
-            solver=policy_iteration.init_state(self.model, self.solver_spec, multiplier),
+            solver=solver,
             constraint_params=params,
             constraint_opt_state=opt_state,
             flows=flows,
             nominal_buffer=buffer,
             key=loop_key,
             iteration=jnp.zeros((), jnp.int32),
+            selected=selected,
         )
+
+    def expert_loglik(self, solver_state: policy_iteration.SolverState, expert: ConstraintBatch) -> jax.Array:
+        """mean over the demonstrations' steps of log pi(a_t | s_t) under the solver's (soft) policy."""
+        previous, _ = step_cells(expert, self.model.start)
+        log_policy = jnp.log(jnp.maximum(solver_state.policy[previous], 1e-30))  # (N, T, A)
+        return masked_mean(jnp.sum(expert.action * log_policy, axis=-1), expert.mask)
 
     def augment(self, flows: FlowState, traj: rollout.Transition, expert: ConstraintBatch, key: jax.Array):
         """FTG: refit F_hat on the new nominal trajectories and generate I trajectories with each flow.
@@ -462,12 +511,14 @@ def flow_settings(f: FTGConfig) -> dict:
 def resolved(config: TrainConfig, env) -> TrainConfig:
     """The config as the program runs it, which config.json records: on a continuous task its `ppo`
     section becomes the forward solver the method derives from it (`icrl_continuous.solver_config`:
-    critic, risk from the `solver` section, multiplier rule). Applying it twice changes nothing."""
+    critic, risk from the `solver` section, multiplier rule), and the run returns its last iteration
+    (`loop.selection` is the Gridworld's). Applying it twice changes nothing."""
     if hasattr(env, "num_states"):
         return config
     from uaicrl_jax.icrl_continuous import solver_config
 
-    return dataclasses.replace(config, ppo=solver_config(config, METHODS[config.method]))
+    loop = dataclasses.replace(config.loop, selection="last")
+    return dataclasses.replace(config, ppo=solver_config(config, METHODS[config.method]), loop=loop)
 
 
 def build(config: TrainConfig, env) -> AlgorithmOne:
@@ -500,6 +551,7 @@ def build(config: TrainConfig, env) -> AlgorithmOne:
         buffer_size=config.loop.nominal_buffer,
         expected_entries=config.constraint.expected_entries,
         expert_budget=config.solver.budget_from == "expert",
+        selection=config.loop.selection,
         final_solve_rule=s.final_solve,
         eval_temperature=s.eval_temperature,
     )

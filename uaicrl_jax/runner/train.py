@@ -287,7 +287,7 @@ def run(
         program.chunk, progress, (params, expert_batch), config.loop.iterations, config.loop.iterations_per_call,
         out, seeds, progress_line, log, on_chunk, max_seconds=config.loop.max_seconds,
     )  # fmt: skip
-    last_states = progress.states
+    last_states = jax.vmap(program.returned)(progress.states)
 
     def solve_last(state, expert):
         return program.final_solve(state, program.with_budget(params, state.constraint_params, expert))
