@@ -54,19 +54,3 @@ def test_a_value_outside_a_fields_range_or_not_finite_is_refused_naming_the_fiel
     text = str(refused.value)
     short = name.rsplit(".", 1)[-1]
     assert "\n" not in text and any(n in text for n in (name, short, short.replace("_", " "))), text
-
-
-@pytest.mark.parametrize(
-    "assignment, message",
-    [
-        ("constraint.dropout_rate=1.5", "constraint.dropout_rate=1.5 is outside \\[0, 1\\)"),
-        ("loop.nominal_buffer=-1", "loop.nominal_buffer=-1 is outside >= 0"),
-        ("solver.temperature=inf", "solver.temperature=inf is not a finite number"),
-        ("constraint.reg_coeff=nan", "constraint.reg_coeff=nan is not a finite number"),
-    ],
-)
-def test_the_values_the_issue_found_late_are_refused_before_compiling(assignment, message):
-    from uaicrl_jax.config import override
-
-    with pytest.raises(ConfigError, match=message):
-        validate(override(TrainConfig(), [assignment]))

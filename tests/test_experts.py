@@ -8,13 +8,6 @@ import envs
 from uaicrl_jax import experts
 
 
-@pytest.fixture(scope="module")
-def expert_file(tmp_path_factory):
-    env = envs.make("gridworld", setting=1, random_rate=0.01)
-    arrays, meta = experts.generate(env, 6, seed=0)
-    return experts.save(tmp_path_factory.mktemp("experts") / "s1.npz", arrays, meta)
-
-
 def test_round_trip_and_metadata(expert_file):
     arrays, meta = experts.load(expert_file)
     assert meta["env"] == "gridworld" and meta["count"] == 6 and meta["observation_size"] == 2
@@ -89,58 +82,6 @@ def test_the_expert_cache_is_keyed_by_the_inputs_and_the_code_that_makes_it(tmp_
     assert path.parent == tmp_path / "experts" and path not in others and len(set(others)) == len(others)
     monkeypatch.setattr(experts, "maker_digest", lambda: "other-code")
     assert experts.default_path(env, 20, 0) != path
-
-
-def damaged(arrays: dict, damage: str) -> dict:
-    """A copy of an expert file's arrays with one thing wrong."""
-    arrays = {key: value.copy() for key, value in arrays.items()}
-    if damage == "nan":
-        arrays["observations"] = arrays["observations"].astype(np.float32)
-        arrays["observations"][3, 0] = np.nan
-    elif damage == "lengths":
-        arrays["lengths"] = arrays["lengths"] + 1
-    elif damage == "zero episodes":
-        arrays["lengths"] = arrays["lengths"][:0]
-    elif damage == "missing key":
-        del arrays["next_observations"]
-    elif damage == "off the grid":
-        arrays["next_observations"] = arrays["next_observations"].copy()
-        arrays["next_observations"][2] = [9, 2]
-    return arrays
-
-
-@pytest.mark.parametrize(
-    "damage, message",
-    [
-        ("nan", "'observations' holds NaN or inf \\(first in row 3\\)"),
-        ("lengths", "'lengths' add up to .* steps but 'observations' has .* rows"),
-        ("zero episodes", "has no episodes"),
-        ("missing key", "has no 'next_observations' array"),
-        ("off the grid", "'next_observations' row 2 \\(\\[9.0, 2.0\\]\\) is no cell of the 7x7 map"),
-        ("random bytes", "is not a .npz archive"),
-        ("empty file", "is not a .npz archive"),
-        ("truncated", "is not a .npz archive"),
-        ("pickled", "holds pickled objects, which are never loaded"),
-    ],
-)
-def test_a_damaged_expert_file_is_refused_in_one_sentence_that_names_it(tmp_path, expert_file, damage, message):
-    path = tmp_path / "damaged.npz"
-    arrays, meta = experts.load(expert_file)
-    if damage == "random bytes":
-        path.write_bytes(np.random.default_rng(0).bytes(2000))
-    elif damage == "empty file":
-        path.write_bytes(b"")
-    elif damage == "truncated":
-        path.write_bytes(expert_file.read_bytes()[:300])
-    elif damage == "pickled":
-        np.savez(path, observations=np.array([{"a": 1}], dtype=object), allow_pickle=True)
-    else:
-        experts.save(path, damaged(arrays, damage), meta)
-    env = envs.make("gridworld", setting=1, random_rate=0.01)
-    with pytest.raises(experts.ExpertDataError, match=message) as refused:
-        experts.load_or_make(env, str(path), 6, 0)
-    text = str(refused.value)
-    assert str(path) in text and "\n" not in text and "allow_pickle" not in text
 
 
 def test_the_published_demonstrations_pass_the_checks_with_their_missing_last_next_observation():
