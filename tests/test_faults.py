@@ -430,7 +430,8 @@ def test_file_system_faults_get_one_sentence_and_keep_what_was_written(tmp_path,
     monkeypatch.setattr(np, "savez", no_space)
     capsys.readouterr()
     assert main(["expert", "--episodes", "3", "--out", str(expert), "--overwrite"]) == 1
-    assert capsys.readouterr().err.count("\n") == 1
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and str(expert) in error and "No space left" in error
     assert expert.read_bytes() == written and sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".npz") == [
         "e.npz"
     ]

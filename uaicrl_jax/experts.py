@@ -95,6 +95,8 @@ def save(path: str | Path, arrays: dict, meta: dict) -> Path:
     try:
         np.savez(tmp, meta_json=np.asarray(json.dumps(meta)), **arrays)
         os.replace(tmp, path)
+    except OSError as error:  # name the file the user asked for, not the temporary one (or none)
+        raise OSError(error.errno, error.strerror or str(error), str(path)) from error
     finally:
         Path(tmp).unlink(missing_ok=True)
     return path
