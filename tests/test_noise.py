@@ -225,10 +225,10 @@ def test_selection_returns_the_iteration_whose_policy_best_reproduces_the_demons
     env = envs.make("gridworld", setting=2, random_rate=0.05)
     tiny = ["loop.nominal_episodes=6", "constraint.backward_iters=3", "solver.iterations=3", "ftg.expert_steps=10",
             "ftg.nominal_steps=3", "ftg.generated=3"]  # fmt: skip
-    program = icrl.build(method_config("uaicrl", tiny), env)
+    config = method_config("uaicrl", tiny)
+    program, params = icrl.build(config, env), icrl.dynamic_params(config)
     arrays, _, _ = experts.load_or_make(env, None, 5, 0)
     expert = experts.to_batch(env, arrays)
-    params = icrl.dynamic_params(method_config("uaicrl", tiny))
     state = program.init(jax.random.PRNGKey(0), expert)
     step = jax.jit(program.iteration)
     scores, constraints, solvers = [], [], []

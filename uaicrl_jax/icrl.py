@@ -131,9 +131,10 @@ FORWARD_STREAM, FINAL_SOLVE_STREAM = 1, 2
 class AlgorithmOne:
     """Algorithm 1's iteration, written once over what a program provides: `forward(solver_state,
     constraint_params, params, key) -> (solver_state, metrics, forward env steps)`, `sample(solver_state,
-    key) -> nominal episodes`, `augment` (FTG), `model_metrics`, and the fields `env`, `method`,
-    `constraint`, `ftg`, `nominal_episodes`, `buffer_size`. The tabular `Program` and the
-    continuous `icrl_continuous.ContinuousProgram` are the two programs."""
+    key) -> nominal episodes`, `augment` (FTG), `model_metrics`, `expert_loglik` (only where `init`
+    makes a `Selected`), and the fields `env`, `method`, `constraint`, `ftg`, `nominal_episodes`,
+    `buffer_size`. The tabular `Program` and the continuous `icrl_continuous.ContinuousProgram` are
+    the two programs."""
 
     def to_batch(self, traj: rollout.Transition) -> ConstraintBatch:
         return ConstraintBatch(*self.env.constraint_inputs(traj.obs, traj.action, traj.next_obs), traj.valid)
@@ -189,10 +190,6 @@ class AlgorithmOne:
             solver_state, constraint_params, opt_state, flows, buffer, key, state.iteration + 1, selected
         )
         return new_state, step_metrics
-
-    def expert_loglik(self, solver_state: Any, expert: ConstraintBatch) -> jax.Array:
-        """Mean log-probability of the demonstrations' actions under the forward policy."""
-        raise NotImplementedError(f"{type(self).__name__} has no selection by likelihood")
 
     def returned(self, state: LoopState) -> LoopState:
         """The state a run returns: its last, or with selection the selected iteration's constraint
