@@ -121,3 +121,26 @@ def test_mc_dropout_mutual_information_is_larger_off_the_data():
     assert float(model.mutual_information(params, unseen)) > 2 * float(model.mutual_information(params, seen))
     assert np.isfinite(metrics["constraint/mutual_information_nominal"])
     assert 0.0 < float(metrics["constraint/entropy_term_share"]) < 1.0  # alpha H's part of Eq. 8
+
+
+def test_eq8_entropy_on_out_of_distribution_steps_makes_the_model_unsure_there_and_keeps_the_data_fit():
+    """Eq. 8's alpha H, taken on Proposition 2's OoD trajectories (the nominal steps moved by one data
+    std), raises the predictive entropy in the gap between the sets (the toy of
+    experiments.mutual_information) by more than 0.1 nats and keeps the data fit; taken on the
+    recorded nominal steps (the placement before `ood_scale`), the likelihood saturates them and it
+    moves nothing."""
+    from experiments.mutual_information import fitted, region_values, toy_sets
+
+    expert, nominal, regions = toy_sets()
+    off_data = regions["gap"]
+
+    def probe(alpha, ood_scale):
+        model, params = fitted(1, alpha, ood_scale)
+        return [region_values(model, params, obs)[:2] for obs in (expert, nominal, off_data)]
+
+    (_, _), (_, _), (_, unsure_before) = probe(0.0, 0.0)
+    (_, _), (_, _), (_, on_recorded) = probe(10.0, 0.0)
+    (expert_cost, _), (nominal_cost, _), (_, unsure_after) = probe(10.0, 1.0)
+    assert unsure_after > unsure_before + 0.1
+    assert abs(on_recorded - unsure_before) < 0.02
+    assert expert_cost < 0.05 and nominal_cost > 0.95

@@ -80,6 +80,7 @@ class ConstraintConfig:
     dropout_rate: float = 0.2  # UAICRL MC dropout (the paper does not give it)
     num_masks: int = 10  # M of Eq. 6-8
     entropy_coeff: float = 0.01  # alpha of Eq. 7-8
+    ood_scale: float = 0.0  # Eq. 8's tau_bar: nominal inputs moved by this many data stds; 0: as recorded
 
 
 @dataclasses.dataclass(frozen=True)
@@ -171,7 +172,7 @@ RANGES: dict[str, tuple] = {
     "constraint.target_kl_old_new": POSITIVE, "constraint.target_kl_new_old": POSITIVE,
     "constraint.vicrl_prior": POSITIVE, "constraint.vicrl_kl_coeff": AT_LEAST_0,
     "constraint.dropout_rate": (0, 1, True, False), "constraint.num_masks": AT_LEAST_1,
-    "constraint.entropy_coeff": AT_LEAST_0,
+    "constraint.entropy_coeff": AT_LEAST_0, "constraint.ood_scale": AT_LEAST_0,
     "ftg.hidden": AT_LEAST_1, "ftg.learning_rate": POSITIVE, "ftg.eps": POSITIVE, "ftg.reward_scale": POSITIVE,
     "ftg.expert_steps": AT_LEAST_0, "ftg.nominal_steps": AT_LEAST_0, "ftg.generated": AT_LEAST_0,
     "ftg.generated_weight": AT_LEAST_0, "ftg.sampled_actions": AT_LEAST_1, "ftg.candidates": AT_LEAST_1,
@@ -259,6 +260,11 @@ def validate(config: TrainConfig) -> TrainConfig:
         (
             config.solver.final_solve == "continue" or config.env.name == "gridworld",
             f"solver.final_solve={config.solver.final_solve} is for Gridworld runs, not env {config.env.name!r}",
+        ),
+        (
+            config.constraint.ood_scale == 0 or config.env.name != "gridworld",
+            f"constraint.ood_scale={config.constraint.ood_scale} moves inputs by noise, which the Gridworld's "
+            "one-hot cells do not admit; use 0 there",
         ),
         (
             config.solver.backup in ("exact", "sampled"),

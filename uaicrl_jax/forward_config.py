@@ -167,6 +167,11 @@ ICRL_LOOP: dict[str, tuple] = {
 }
 
 
+# Eq. 8's epistemic term on the continuous tasks (docs/algorithms.md, "Where the epistemic term acts"):
+# the member entropy on the nominal steps moved by one data standard deviation per feature, at the
+# largest alpha of 0.01, 0.1, 1 that kept point-wall's learned cost on the expert steps where it was.
+EPISTEMIC_TERM = ("constraint.entropy_coeff=0.1", "constraint.ood_scale=1.0")
+
 # PPO fields that an ICRL run derives from its method and `solver` section (`solver_config`)
 METHOD_SET_PPO_FIELDS = ("cost_critic", "risk_measure", "risk_level")
 
@@ -207,5 +212,5 @@ def icrl_preset_pairs(task: str, noise_std: float, noise_mode: str, seeds: str) 
     """The settings an ICRL-family run on a continuous task starts from: env, the paper's fixed budget
     (App. B.3; `solver.budget_from=expert` is the alternative), preset, seeds ("0,1,...")."""
     return [f"env.name={task}", f"env.noise_std={noise_std}", f"env.noise_mode={noise_mode}",
-            "env.observation=state", "solver.budget_from=fixed", *icrl_assignments(task, noise_std),
+            "env.observation=state", "solver.budget_from=fixed", *EPISTEMIC_TERM, *icrl_assignments(task, noise_std),
             f"seeds={seeds}"]  # fmt: skip

@@ -495,8 +495,9 @@ def constraint_model(config: TrainConfig, name: str, one_hot_inputs: bool = True
         return VICRLConstraint(**common, prior=tuple(c.vicrl_prior), kl_coeff=c.vicrl_kl_coeff)
     if name == "mc_dropout":
         return MCDropoutConstraint(
-            **common, dropout_rate=c.dropout_rate, num_masks=c.num_masks, entropy_coeff=c.entropy_coeff
-        )
+            **common, dropout_rate=c.dropout_rate, num_masks=c.num_masks, entropy_coeff=c.entropy_coeff,
+            ood_scale=c.ood_scale,
+        )  # fmt: skip
     return ICRLConstraint(**common)
 
 

@@ -5,12 +5,18 @@ its mask shared by every input. Each backward iteration is one Adam step on the 
 averaged over M fresh masks:
 
     1/M sum_m [ E_{D_e^G} sum_t log p_m  -  E_{D_hat^G} w sum_t log p_m
-                - beta (mean (1 - p_m) on both sets)  +  alpha H[p_m(Phi | nominal steps)] ],
+                - beta (mean (1 - p_m) on both sets)  +  alpha mean_{tau_bar steps} H[p_m(Phi | tau_bar_t)] ],
 
 with the ICRL importance weights and KL early stop (computed with the ensemble mean). The
-augmented sets D^G are what the loop passes in: the data plus the FTG trajectories. The cost the
-policy sees is 1 - mean_m p_m over `num_masks` fixed masks; the mutual information of Eq. 6,
-H[mean_m p_m] - mean_m H[p_m], is reported on the nominal and on the expert steps.
+augmented sets D^G are what the loop passes in: the data plus the FTG trajectories. tau_bar is
+Proposition 2's out-of-distribution trajectory: each nominal trajectory with its inputs moved by
+Gaussian noise of `ood_scale` per-feature standard deviations of the data. There, where no
+likelihood term pins the members, the entropy term pulls them towards p = 1/2 ("unknown"); on
+recorded steps (`ood_scale` = 0, the Gridworld's one-hot cells) the likelihood saturates them and
+the term is inert. Like the beta regulariser it is a mean over steps.
+The cost the policy sees is 1 - mean_m p_m over `num_masks` fixed masks; the mutual information of
+Eq. 6, H[mean_m p_m] - mean_m H[p_m], is reported on the nominal and on the expert steps, and with
+`ood_scale` > 0 the cost and its predictive entropy H[mean_m p_m] on tau_bar.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ class MCDropoutConstraint(ICRLConstraint):
     dropout_rate: float = 0.2
     num_masks: int = 10  # M
     entropy_coeff: float = 0.01  # alpha of Eq. 8
+    ood_scale: float = 0.0  # tau_bar: nominal inputs + N(0, (ood_scale * data std)^2); 0: the nominal steps
 
     @property
     def network(self) -> DropoutMLP:
@@ -40,7 +47,10 @@ class MCDropoutConstraint(ICRLConstraint):
 
     def member_probs(self, params: Any, obs: jax.Array, action: jax.Array, keys: jax.Array) -> jax.Array:
         """(M, ...) feasibility of each ensemble member (one dropout key each)."""
-        inputs = self.inputs(obs, action)
+        return self.member_probs_of(params, self.inputs(obs, action), keys)
+
+    def member_probs_of(self, params: Any, inputs: jax.Array, keys: jax.Array) -> jax.Array:
+        """(M, ...) member feasibilities of (..., D) model inputs."""
 
         def member(key):
             logit = self.apply_network(params, inputs, deterministic=False, rngs={"dropout": key})
@@ -66,20 +76,37 @@ class MCDropoutConstraint(ICRLConstraint):
         total = bernoulli_entropy(jnp.mean(members, axis=0))
         return masked_mean(total - jnp.mean(bernoulli_entropy(members), axis=0), batch.mask)
 
+    def out_of_distribution(self, expert: ConstraintBatch, nominal: ConstraintBatch, key: jax.Array) -> jax.Array:
+        """(N, T, D) tau_bar: the nominal steps' inputs plus Gaussian noise of `ood_scale` times each
+        feature's standard deviation over the present expert and nominal steps."""
+        inputs = self.inputs(nominal.obs, nominal.action)
+        width = inputs.shape[-1]  # the sets' trajectories may differ in length: flatten each to steps
+        data = jnp.concatenate([self.inputs(expert.obs, expert.action).reshape(-1, width), inputs.reshape(-1, width)])
+        present_step = (jnp.concatenate([expert.mask.reshape(-1), nominal.mask.reshape(-1)]) > 0)[:, None]
+        present_step = present_step.astype(inputs.dtype)
+        count = jnp.maximum(jnp.sum(present_step), 1.0)
+        mean = jnp.sum(data * present_step, axis=0) / count
+        std = jnp.sqrt(jnp.sum(jnp.square(data - mean) * present_step, axis=0) / count)
+        return inputs + self.ood_scale * std * jax.random.normal(key, inputs.shape)
+
     def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch, weights: jax.Array, key: jax.Array):
         keys = jax.random.split(key, self.num_masks)
         p_expert = self.member_probs(params, expert.obs, expert.action, keys)  # (M, N, T)
         p_nominal = self.member_probs(params, nominal.obs, nominal.action, keys)
+        p_ood = p_nominal  # tau_bar: the recorded nominal steps, or their out-of-distribution neighbours
+        if self.ood_scale > 0:
+            ood = self.out_of_distribution(expert, nominal, jax.random.fold_in(key, self.num_masks))
+            p_ood = self.member_probs_of(params, ood, keys)
 
-        def member_objective(pe, pn):
+        def member_objective(pe, pn, po):
             expert_ll = trajectory_loglik(jnp.log(jnp.maximum(pe, 1e-6)), expert)
             nominal_ll = trajectory_loglik(jnp.log(jnp.maximum(pn, 1e-6)), nominal, weights)
             regulariser = masked_mean(1.0 - pe, expert.mask) + masked_mean(1.0 - pn, nominal.mask)
-            entropy = masked_mean(bernoulli_entropy(pn), nominal.mask)
+            entropy = masked_mean(bernoulli_entropy(po), nominal.mask)  # per step, as the regulariser
             objective = expert_ll - nominal_ll - self.reg_coeff * regulariser + self.entropy_coeff * entropy
             return objective, (expert_ll, nominal_ll, entropy)
 
-        objectives, (expert_ll, nominal_ll, entropy) = jax.vmap(member_objective)(p_expert, p_nominal)
+        objectives, (expert_ll, nominal_ll, entropy) = jax.vmap(member_objective)(p_expert, p_nominal, p_ood)
         entropy_term = self.entropy_coeff * entropy
         metrics = {
             "constraint/expert_loglik": jnp.mean(expert_ll),
@@ -93,7 +120,13 @@ class MCDropoutConstraint(ICRLConstraint):
         return -jnp.mean(objectives), metrics
 
     def diagnostics(self, params, expert: ConstraintBatch, nominal: ConstraintBatch) -> dict[str, jax.Array]:
-        return {
+        values = {
             "constraint/mutual_information_nominal": self.mutual_information(params, nominal),
             "constraint/mutual_information_expert": self.mutual_information(params, expert),
         }
+        if self.ood_scale > 0:  # where Eq. 8's term acts: the cost and its predictive entropy on tau_bar
+            ood = self.out_of_distribution(expert, nominal, jax.random.PRNGKey(COST_MASKS_SEED + 1))
+            feasibility = jnp.mean(self.member_probs_of(params, ood, self.cost_keys()), axis=0)
+            values["constraint/cost_ood"] = masked_mean(1.0 - feasibility, nominal.mask)
+            values["constraint/predictive_entropy_ood"] = masked_mean(bernoulli_entropy(feasibility), nominal.mask)
+        return values
