@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from tests.conftest import FAST
+from tests.tiny_runs import FAST
 from uaicrl_jax.config import ConfigError, TrainConfig, from_dict, override, to_dict
 from uaicrl_jax.runner.cli import main
 

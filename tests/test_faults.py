@@ -28,7 +28,7 @@ import numpy as np
 import pytest
 
 import envs
-from tests.conftest import FAST, quiet, tiny
+from tests.tiny_runs import FAST, quiet, tiny
 from uaicrl_jax import experts, icrl
 from uaicrl_jax.config import ConfigError, TrainConfig, override, validate
 from uaicrl_jax.runner import checkpoint
@@ -376,6 +376,7 @@ def test_a_damaged_expert_file_is_refused_in_one_sentence_that_names_it(tmp_path
         ("loop.nominal_buffer=-1", "loop.nominal_buffer=-1 is outside >= 0"),
         ("solver.temperature=inf", "solver.temperature=inf is not a finite number"),
         ("constraint.reg_coeff=nan", "constraint.reg_coeff=nan is not a finite number"),
+        ("constraint.ood_scale=1", "constraint.ood_scale=1.0 moves inputs by noise, which the Gridworld's one-hot"),
     ],
 )
 def test_the_values_the_issue_found_late_are_refused_before_compiling(tmp_path, capsys, neighbour, assignment, message):
@@ -442,4 +443,30 @@ def test_file_system_faults_get_one_sentence_and_keep_what_was_written(tmp_path,
         assert main(argv) == 2
         error = capsys.readouterr().err
         assert message in error and error.count("\n") == 1
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("fault", ["symbolic link", "permission denied"])
+def test_an_out_that_cannot_hold_the_run_gets_one_sentence(tmp_path, capsys, monkeypatch, neighbour, fault):
+    """A symbolic link as --out is refused before anything is written (exit 2); a folder the process
+    may not write (EACCES, injected: the tests may run as root) ends with one line naming it (exit 1)."""
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    if fault == "symbolic link":
+        out, status, message = tmp_path / "link", 2, "is a symbolic link; give the folder it points to"
+        out.symlink_to(elsewhere)
+    else:
+        out, status, message = elsewhere / "run", 1, "Permission denied"
+        make_folder = Path.mkdir
+
+        def denied(path, *args, **kwargs):
+            if path == out or out in path.parents:
+                raise PermissionError(errno.EACCES, "Permission denied", str(path))
+            return make_folder(path, *args, **kwargs)
+
+        monkeypatch.setattr(Path, "mkdir", denied)
+    before = snapshot(tmp_path)
+    assert main(["train", "--out", str(out), *FAST]) == status
+    error = capsys.readouterr().err
+    assert message in error and str(out) in error and error.count("\n") == 1, error
     assert snapshot(tmp_path) == before

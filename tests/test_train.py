@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from tests.conftest import quiet, tiny
+from tests.tiny_runs import quiet, tiny
 from uaicrl_jax import icrl
 from uaicrl_jax.config import METHODS, method_config
 from uaicrl_jax.runner.train import TrainingError, train

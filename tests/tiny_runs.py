@@ -1,0 +1,28 @@
+"""The tiny Gridworld runs that tests/test_train.py and tests/test_faults.py train, and the fastest
+`uaicrl train` flags."""
+
+from uaicrl_jax.config import method_config
+
+TINY = [
+    "seeds=0,1",
+    "loop.iterations=4",
+    "loop.iterations_per_call=2",
+    "loop.nominal_episodes=6",
+    "loop.eval_episodes=20",
+    "constraint.backward_iters=3",
+    "solver.iterations=3",
+    "expert.episodes=5",
+    "ftg.expert_steps=10",
+    "ftg.nominal_steps=3",
+    "ftg.generated=3",
+]
+FAST = ["--seeds", "1", "--iterations", "1", "--set", "loop.eval_episodes=5", "--set", "expert.episodes=3"]
+
+
+def tiny(out, *extra, method="icrl"):
+    """The config of a tiny run into `out` (4 iterations in chunks of 2, seeds 0 and 1)."""
+    return method_config(method, [*TINY, f"out={out}", *extra])
+
+
+def quiet(_):
+    """A `log` that prints nothing."""
