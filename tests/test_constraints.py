@@ -132,15 +132,16 @@ def test_eq8_entropy_on_out_of_distribution_steps_makes_the_model_unsure_there_a
     from experiments.mutual_information import fitted, region_values, toy_sets
 
     expert, nominal, regions = toy_sets()
-    off_data = regions["gap"]
 
     def probe(alpha, ood_scale):
+        """(cost on the expert states, cost on the nominal states, predictive entropy in the gap)."""
         model, params = fitted(1, alpha, ood_scale)
-        return [region_values(model, params, obs)[:2] for obs in (expert, nominal, off_data)]
+        (expert_cost, *_), (nominal_cost, *_) = (region_values(model, params, obs) for obs in (expert, nominal))
+        return expert_cost, nominal_cost, region_values(model, params, regions["gap"])[1]
 
-    (_, _), (_, _), (_, unsure_before) = probe(0.0, 0.0)
-    (_, _), (_, _), (_, on_recorded) = probe(10.0, 0.0)
-    (expert_cost, _), (nominal_cost, _), (_, unsure_after) = probe(10.0, 1.0)
+    *_, unsure_before = probe(0.0, 0.0)
+    *_, on_recorded = probe(10.0, 0.0)
+    expert_cost, nominal_cost, unsure_after = probe(10.0, 1.0)
     assert unsure_after > unsure_before + 0.1
     assert abs(on_recorded - unsure_before) < 0.02
     assert expert_cost < 0.05 and nominal_cost > 0.95
