@@ -87,8 +87,10 @@ def suffix(solver: str) -> str:
 
 
 def run_cell(
-    method: str, setting: int, rate: float, seeds: int, runs: Path, rerun: bool, solver: str = "known"
+    method: str, setting: int, rate: float, seeds: int, runs: Path, rerun: bool, solver: str = "known", extra=()
 ) -> dict:
+    """One cell's results.json: reused if the cell finished with `seeds` seeds and not `rerun`, else
+    trained (`extra`: further `section.field=value` settings, e.g. an expert file)."""
     out = runs / f"s{setting}-p{rate:g}" / method
     if not rerun and (out / "results.json").is_file():
         stored = json.loads((out / "results.json").read_text())
@@ -103,6 +105,7 @@ def run_cell(
             f"out={out}",
             "overwrite=true",
             *SOLVERS[solver],
+            *extra,
         ],
     )
     return train(config, log=lambda _: None)

@@ -7,7 +7,7 @@ expected learned cost), which a learned cost that marks one of the two routes in
     python -m experiments.two_routes                            # uaicrl and icrl, 5 seeds, p_s = 0.01
     python -m experiments.two_routes --methods uaicrl --rate 0.05 --seeds 3
 
-Writes two_routes.npz (the demonstrations), runs/<method>/ and two_routes.md into --out.
+Writes two_routes.npz (the demonstrations), runs/s2-p<rate>/<method>/ and two_routes.md into --out.
 """
 
 from __future__ import annotations
@@ -20,9 +20,8 @@ import numpy as np
 
 import envs
 from experiments.noise_sweep import optimum
+from experiments.table2 import run_cell
 from uaicrl_jax import experts
-from uaicrl_jax.config import method_config
-from uaicrl_jax.runner.train import train
 
 OVER_THE_TOP = "S......\n.......\nXXXXX..\nXXXXX..\nXXXXX..\n.......\n......G"  # setting 2, left side walled
 
@@ -55,11 +54,10 @@ def main(argv: list[str] | None = None) -> None:
     ]
     for method in args.methods:
         start = time.perf_counter()
-        config = method_config(method, [
-            "env.setting=2", f"env.random_rate={args.rate}", f"seeds={','.join(map(str, range(args.seeds)))}",
-            f"expert.path={demonstrations}", f"out={args.out / 'runs' / method}", "overwrite=true",
-        ])  # fmt: skip
-        rewards = [seed["exact_feasible_reward"] for seed in train(config, log=lambda _: None)["per_seed"]]
+        cell = run_cell(
+            method, 2, args.rate, args.seeds, args.out / "runs", rerun=True, extra=(f"expert.path={demonstrations}",)
+        )
+        rewards = [seed["exact_feasible_reward"] for seed in cell["per_seed"]]
         good = sum(reward >= 0.8 * best for reward in rewards)
         lines.append(
             f"| {method} | {', '.join(f'{r:.3f}' for r in rewards)} | {np.mean(rewards):.3f} | "

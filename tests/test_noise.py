@@ -204,19 +204,53 @@ def test_uaicrl_reaches_the_goal_at_higher_random_rates_on_every_seed(tmp_path, 
     assert results["summary"]["recall"]["mean"] > 0.9  # the learned cost marks the walls
 
 
-def test_expert_loglik_of_a_policy_in_closed_form():
-    """mean_t log pi(a_t | s_t) over the demonstrations' steps: with pi(0 | s) = q everywhere and the
-    rest spread evenly, it is f log q + (1 - f) log((1 - q) / 7), f the share of steps taking action 0."""
+@pytest.mark.parametrize("selection", ["agreement", "likelihood"])
+def test_expert_score_of_a_policy_in_closed_form(selection):
+    """With pi(0 | s) = q everywhere and the rest spread evenly, the mean over the demonstrations' steps
+    of pi(a_t | s_t) is f q + (1 - f) (1 - q) / 7, and of log pi(a_t | s_t) f log q + (1 - f) log((1 - q) / 7),
+    f the share of steps taking action 0."""
     env = envs.make("gridworld", setting=1, random_rate=0.05)
-    program = icrl.build(method_config("uaicrl"), env)
+    program = dataclasses.replace(icrl.build(method_config("uaicrl"), env), selection=selection)
     arrays, _, _ = experts.load_or_make(env, None, 20, 0)
     expert = experts.to_batch(env, arrays)
     q = 0.6
     policy = jnp.full((env.num_states, 8), (1 - q) / 7).at[:, 0].set(q)
     state = policy_iteration.init_state(program.model, program.solver_spec, 1.0).replace(policy=policy)
     share = float(jnp.sum(expert.action[..., 0] * expert.mask) / jnp.sum(expert.mask))
-    expected = share * np.log(q) + (1 - share) * np.log((1 - q) / 7)
-    assert float(program.expert_loglik(state, expert)) == pytest.approx(expected, rel=1e-5)
+    per_step = np.log if selection == "likelihood" else (lambda p: p)
+    expected = share * per_step(q) + (1 - share) * per_step((1 - q) / 7)
+    assert float(program.expert_score(state, expert)) == pytest.approx(expected, rel=1e-5)
+
+
+def test_the_default_score_prefers_a_policy_that_misses_one_branch_to_a_uniform_one(tmp_path):
+    """Demonstrations on two routes around setting 2's block (experiments.two_routes). A confident
+    policy that takes the demonstrated action in every cell, except at the start, where it takes the
+    left route's first action and gives the other route's a probability of 1e-25 (as a soft policy
+    at a low temperature does), reproduces all but five of 113 steps. The log-likelihood, unbounded
+    below per step, ranks it under the uniform policy, which reproduces nothing; the default score,
+    the mean probability of the demonstrated actions, ranks it first, as a selection rule must (with
+    the likelihood, the two-route runs returned their first, unconstrained iteration on 2 of 5 seeds)."""
+    from experiments.two_routes import two_route_demonstrations
+
+    env = envs.make("gridworld", setting=2, random_rate=0.01)
+    arrays, _, _ = experts.load_or_make(env, two_route_demonstrations(tmp_path, rate=0.01, per_route=5), 10, 0)
+    program = icrl.build(method_config("uaicrl"), env)
+    expert = experts.to_batch(env, arrays)
+    cells, _ = icrl.step_cells(expert, program.model.start)
+    counts = jnp.zeros((env.num_states, 8)).at[cells].add(expert.action * expert.mask[..., None])
+    first_action_of_left_route = jnp.argmax(expert.action[0, 0])  # the first 5 demonstrations go left
+    demonstrated = jnp.argmax(counts, -1).at[program.model.start].set(first_action_of_left_route)
+    miss = 1e-25
+    confident = jax.nn.one_hot(demonstrated, 8) * (1 - miss - miss / 7) + miss / 7
+    uniform = jnp.full((env.num_states, 8), 1 / 8)
+
+    def score(policy, selection):
+        state = policy_iteration.init_state(program.model, program.solver_spec, 1.0).replace(policy=policy)
+        return float(dataclasses.replace(program, selection=selection).expert_score(state, expert))
+
+    assert program.selection == "agreement"
+    assert score(confident, "agreement") > 0.9 > 0.2 > score(uniform, "agreement")
+    assert score(confident, "likelihood") < score(uniform, "likelihood")  # why the default is not the likelihood
 
 
 def test_selection_returns_the_iteration_whose_policy_best_reproduces_the_demonstrations():
@@ -235,9 +269,9 @@ def test_selection_returns_the_iteration_whose_policy_best_reproduces_the_demons
     for _ in range(6):
         constraints.append(state.constraint_params)
         state, step_metrics = step(state, params, expert)
-        scores.append(float(step_metrics["select/expert_loglik"]))
+        scores.append(float(step_metrics["select/expert_score"]))
         solvers.append(state.solver)
-        assert float(step_metrics["select/best_expert_loglik"]) == pytest.approx(max(scores))
+        assert float(step_metrics["select/best_expert_score"]) == pytest.approx(max(scores))
         assert int(step_metrics["select/best_iteration"]) == int(np.argmax(scores)) + 1
     best = int(np.argmax(scores))
     assert len(set(scores)) > 1 and best < len(scores) - 1  # the check means something: not the last one

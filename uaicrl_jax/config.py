@@ -105,8 +105,9 @@ class LoopConfig:
     nominal_episodes: int = 20  # sampled trajectories per iteration (authors: 20)
     nominal_buffer: int = 200  # nominal replay buffer in trajectories; 0 = off (authors' Gridworld: 1000)
     eval_episodes: int = 200  # fresh evaluation episodes per seed at the end
-    # the iteration a learned-cost Gridworld run returns: likelihood (icrl.Selected) | last; continuous: last
-    selection: str = "likelihood"
+    # the iteration a learned-cost Gridworld run returns: agreement | likelihood (icrl.Selected) | last;
+    # continuous: last
+    selection: str = "agreement"
     forward_updates: int = 20  # MuJoCo: PPO updates per ICRL iteration (authors: 200k steps = 20 x 10,240)
     max_seconds: float = 0.0  # stop after the first chunk that ends past this wall time; 0: no limit
 
@@ -275,8 +276,8 @@ def validate(config: TrainConfig) -> TrainConfig:
             f"solver.backup={config.solver.backup} is for Gridworld runs, not env {config.env.name!r}",
         ),
         (
-            config.loop.selection in ("last", "likelihood"),
-            f"loop.selection {config.loop.selection!r} is not one of last, likelihood",
+            config.loop.selection in ("last", "agreement", "likelihood"),
+            f"loop.selection {config.loop.selection!r} is not one of last, agreement, likelihood",
         ),
         (
             config.solver.budget_from in ("expert", "fixed"),

@@ -79,9 +79,9 @@ class FlowState:
 
 @struct.dataclass
 class Selected:
-    """The iteration a run returns (`selection="likelihood"`): its number (1-based; 0 before the
-    first), the demonstrations' log-likelihood under its policy, the constraint its forward step
-    solved for and the solver state that step ended with."""
+    """The iteration a run returns (`selection` agreement or likelihood): its number (1-based; 0
+    before the first), its score (`expert_score`), the constraint its forward step solved for and the
+    solver state that step ended with."""
 
     iteration: jax.Array
     score: jax.Array
@@ -124,6 +124,9 @@ def dynamic_params(config: TrainConfig) -> DynamicParams:
     )
 
 
+# `loop.selection` values that return a scored iteration (`AlgorithmOne.expert_score`); `last` does not
+SCORED_SELECTIONS = ("agreement", "likelihood")
+
 # Streams folded into a loop key (`jax.random.fold_in`) beside the four it is split into.
 FORWARD_STREAM, FINAL_SOLVE_STREAM = 1, 2
 
@@ -131,7 +134,7 @@ FORWARD_STREAM, FINAL_SOLVE_STREAM = 1, 2
 class AlgorithmOne:
     """Algorithm 1's iteration, written once over what a program provides: `forward(solver_state,
     constraint_params, params, key) -> (solver_state, metrics, forward env steps)`, `sample(solver_state,
-    key) -> nominal episodes`, `augment` (FTG), `model_metrics`, `expert_loglik` (only where `init`
+    key) -> nominal episodes`, `augment` (FTG), `model_metrics`, `expert_score` (only where `init`
     makes a `Selected`), and the fields `env`, `method`, `constraint`, `ftg`, `nominal_episodes`,
     `buffer_size`. The tabular `Program` and the continuous `icrl_continuous.ContinuousProgram` are
     the two programs."""
@@ -163,13 +166,13 @@ class AlgorithmOne:
         step_metrics = {**metrics.summarize(traj, "train/"), **solver_metrics}
         selected = state.selected
         if selected is not None:  # keep the iteration whose policy best reproduces the demonstrations
-            score = self.expert_loglik(solver_state, expert)
+            score = self.expert_score(solver_state, expert)
             better = score > selected.score
             candidate = Selected(state.iteration + 1, score, state.constraint_params, solver_state)
             selected = jax.tree.map(lambda new, old: jnp.where(better, new, old), candidate, selected)
             step_metrics |= {
-                "select/expert_loglik": score,
-                "select/best_expert_loglik": selected.score,
+                "select/expert_score": score,
+                "select/best_expert_score": selected.score,
                 "select/best_iteration": selected.iteration,
             }
         step_metrics["train/env_steps"] = jnp.sum(traj.valid) + forward_steps
@@ -247,7 +250,7 @@ class Program(AlgorithmOne):
     buffer_size: int = 0  # nominal replay buffer (trajectories); 0: only the iteration's own
     expected_entries: bool = False  # fit to the expected entered cell of each step (`fit_view`)
     expert_budget: bool = False  # epsilon = the demonstrations' own expected cost (`with_budget`)
-    selection: str = "last"  # the iteration a run returns: last | likelihood (`expert_loglik`)
+    selection: str = "last"  # the iteration a run returns: last | agreement | likelihood (`expert_score`)
     final_solve_rule: str = "continue"  # `final_solve`: continue the primal-dual steps | feasible
     eval_temperature: float = 0.0  # of the returned policy, whose cost `final_solve_rule=feasible` checks
 
@@ -290,7 +293,7 @@ class Program(AlgorithmOne):
         buffer = self.empty_buffer(self.env.num_states)
         solver = policy_iteration.init_state(self.model, self.solver_spec, multiplier)
         selected = None
-        if self.selection == "likelihood" and self.method.cost_source == "learned":
+        if self.selection in SCORED_SELECTIONS and self.method.cost_source == "learned":
             selected = Selected(jnp.zeros((), jnp.int32), jnp.float32(-jnp.inf), params, solver)
         return LoopState(
             solver=solver,
@@ -303,11 +306,14 @@ class Program(AlgorithmOne):
             selected=selected,
         )
 
-    def expert_loglik(self, solver_state: policy_iteration.SolverState, expert: ConstraintBatch) -> jax.Array:
-        """mean over the demonstrations' steps of log pi(a_t | s_t) under the solver's (soft) policy."""
+    def expert_score(self, solver_state: policy_iteration.SolverState, expert: ConstraintBatch) -> jax.Array:
+        """How well the solver's (soft) policy reproduces the demonstrations: the mean over their steps
+        of pi(a_t | s_t) (`agreement`), or of log pi(a_t | s_t) (`likelihood`)."""
         previous, _ = step_cells(expert, self.model.start)
-        log_policy = jnp.log(jnp.maximum(solver_state.policy[previous], 1e-30))  # (N, T, A)
-        return masked_mean(jnp.sum(expert.action * log_policy, axis=-1), expert.mask)
+        taken = jnp.sum(expert.action * solver_state.policy[previous], axis=-1)  # (N, T)
+        if self.selection == "likelihood":
+            taken = jnp.log(jnp.maximum(taken, 1e-30))
+        return masked_mean(taken, expert.mask)
 
     def augment(self, flows: FlowState, traj: rollout.Transition, expert: ConstraintBatch, key: jax.Array):
         """FTG: refit F_hat on the new nominal trajectories and generate I trajectories with each flow.
