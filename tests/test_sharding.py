@@ -26,8 +26,8 @@ RUNS = {
 
 
 def run(argv: list[str], devices: int, out, tmp_path) -> dict:
-    env = os.environ | {
-        "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}",
+    env = os.environ | {  # the session's XLA flags (conftest.py: one thread per op) and the device count
+        "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={devices}".strip(),
         "UAICRL_CACHE": str(tmp_path / "cache"),
         "JAX_PLATFORMS": "cpu",
     }
@@ -51,9 +51,12 @@ def test_four_devices_give_the_one_device_numbers(loop, tmp_path):
     assert "4 seeds split over 4 devices" in four["log"] and four["timing"]["seed_devices"] == 4
     assert one["timing"]["seed_devices"] == 1
     assert [r.keys() for r in one["metrics"]] == [r.keys() for r in four["metrics"]]
+    # float32 rounding of a differently partitioned program: up to 3e-6 on the Gridworld's selection
+    # score (the mean probability of the demonstrations' actions, 0.1 here); a seed on the wrong device
+    # or a wrong key would move every metric by orders of magnitude more
     for row_one, row_four in zip(one["metrics"], four["metrics"], strict=True):
         np.testing.assert_allclose(
-            [float(v) for v in row_one.values()], [float(v) for v in row_four.values()], rtol=1e-5, atol=1e-6
+            [float(v) for v in row_one.values()], [float(v) for v in row_four.values()], rtol=1e-5, atol=1e-5
         )
     for seed_one, seed_four in zip(one["results"]["per_seed"], four["results"]["per_seed"], strict=True):
         assert seed_one.keys() == seed_four.keys()
