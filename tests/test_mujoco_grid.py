@@ -8,12 +8,14 @@ import pytest
 from experiments import mujoco_grid
 from uaicrl_jax.runner.cli import main
 
+# the tiny loop of tests/test_icrl_continuous.py, so that its icrl and bc2l cells are the programs its
+# per-method runs compile (the session's compilation cache then serves them once)
 TINY = ["ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.minibatches=2", "loop.forward_updates=2",
         "loop.nominal_episodes=4", "loop.eval_episodes=4", "loop.iterations=2",
-        "loop.iterations_per_call=1"]  # fmt: skip
+        "loop.iterations_per_call=1", "loop.nominal_buffer=8"]  # fmt: skip
 
 
-pytestmark = pytest.mark.xdist_group("grid-expert")  # one worker builds `experts` once
+pytestmark = pytest.mark.xdist_group("point-wall-expert")  # one worker builds `experts` once, beside those runs
 
 
 @pytest.fixture(scope="module")

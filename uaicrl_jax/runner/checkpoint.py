@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import hashlib
 import shutil
+import sys
 from pathlib import Path
 from typing import Any, Callable
 
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
-from mujoco import mjx
 
 # mjx.Data fields that mjx.step reads rather than recomputes (MuJoCo's mjSTATE_INTEGRATION, warm start included)
 SIMULATION_STATE = (
@@ -119,7 +119,9 @@ def non_empty_leaves(state: Any) -> dict[str, Any]:
 
 
 def is_simulation(node: Any) -> bool:
-    return isinstance(node, mjx.Data)
+    """Whether `node` is an mjx.Data; without importing MJX (4 s), since none exists until it is imported."""
+    mjx = sys.modules.get("mujoco.mjx")
+    return mjx is not None and isinstance(node, mjx.Data)
 
 
 def compact(state: Any) -> Any:
