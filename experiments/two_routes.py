@@ -6,6 +6,7 @@ expected learned cost), which a learned cost that marks one of the two routes in
 
     python -m experiments.two_routes                            # uaicrl and icrl, 5 seeds, p_s = 0.01
     python -m experiments.two_routes --methods uaicrl --rate 0.05 --seeds 3
+    python -m experiments.two_routes --set loop.selection=likelihood --out /tmp/two-routes-likelihood
 
 Writes two_routes.npz (the demonstrations), runs/s2-p<rate>/<method>/ and two_routes.md into --out.
 """
@@ -42,6 +43,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rate", type=float, default=0.01)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--out", type=Path, default=Path("experiments/results/two_routes"))
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="a config override")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     demonstrations = two_route_demonstrations(args.out, args.rate)
@@ -54,9 +56,8 @@ def main(argv: list[str] | None = None) -> None:
     ]
     for method in args.methods:
         start = time.perf_counter()
-        cell = run_cell(
-            method, 2, args.rate, args.seeds, args.out / "runs", rerun=True, extra=(f"expert.path={demonstrations}",)
-        )
+        extra = (f"expert.path={demonstrations}", *args.set)
+        cell = run_cell(method, 2, args.rate, args.seeds, args.out / "runs", rerun=True, extra=extra)
         rewards = [seed["exact_feasible_reward"] for seed in cell["per_seed"]]
         good = sum(reward >= 0.8 * best for reward in rewards)
         lines.append(
