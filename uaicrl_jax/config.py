@@ -98,6 +98,10 @@ class FTGConfig:
     batch_trajectories: int = 0  # continuous FTG: Alg. 3's minibatch of trajectories per step; 0: all
 
 
+# `loop.selection` values that return a scored iteration (`icrl.AlgorithmOne.expert_score`); `last` does not
+SCORED_SELECTIONS = ("agreement", "likelihood")
+
+
 @dataclasses.dataclass(frozen=True)
 class LoopConfig:
     iterations: int = 10  # ICRL iterations (authors: 10 on Gridworld)
@@ -276,8 +280,8 @@ def validate(config: TrainConfig) -> TrainConfig:
             f"solver.backup={config.solver.backup} is for Gridworld runs, not env {config.env.name!r}",
         ),
         (
-            config.loop.selection in ("last", "agreement", "likelihood"),
-            f"loop.selection {config.loop.selection!r} is not one of last, agreement, likelihood",
+            config.loop.selection in ("last", *SCORED_SELECTIONS),
+            f"loop.selection {config.loop.selection!r} is not one of last, {', '.join(SCORED_SELECTIONS)}",
         ),
         (
             config.solver.budget_from in ("expert", "fixed"),

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from uaicrl_jax import exact, metrics, policy_iteration, rollout, tabular
-from uaicrl_jax.config import FTGConfig, TrainConfig
+from uaicrl_jax.config import SCORED_SELECTIONS, FTGConfig, TrainConfig
 from uaicrl_jax.constraints import ConstraintBatch, ICRLConstraint
 from uaicrl_jax.constraints.base import join, masked_mean, present, scale_learning_rate
 from uaicrl_jax.constraints.bc2l import BC2LConstraint
@@ -123,9 +123,6 @@ def dynamic_params(config: TrainConfig) -> DynamicParams:
         constraint_lr_decay=jnp.float32(config.constraint.lr_decay),
     )
 
-
-# `loop.selection` values that return a scored iteration (`AlgorithmOne.expert_score`); `last` does not
-SCORED_SELECTIONS = ("agreement", "likelihood")
 
 # Streams folded into a loop key (`jax.random.fold_in`) beside the four it is split into.
 FORWARD_STREAM, FINAL_SOLVE_STREAM = 1, 2
