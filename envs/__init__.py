@@ -1,37 +1,72 @@
-"""Pure-JAX environments of the paper behind one registry: `envs.make(name, **options)`."""
+"""Pure-JAX environments of the paper behind one registry: `envs.make(name, **options)`.
+
+Each entry names its factory, its kind (`"tabular"`: a known finite model, solved exactly;
+`"continuous"`: a box of actions, solved by the PPO family) and how a run's `env` section becomes
+the factory's options. Add a task with `envs.register(name, factory, kind=..., options=...)`; what
+it must provide is `envs.core.ConstrainedEnv` (and `ContinuousEnv` or `TabularEnv`).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import os
 from typing import Any, Callable
 
-from envs.core import State
+from envs.core import ConstrainedEnv, ContinuousEnv, State, TabularEnv
 from envs.gridworld import GridMap, Gridworld, MapError, make_gridworld, parse_map
+from envs.mujoco_options import BACKENDS, IMPLS, LINE_SEARCHES, MUJOCO_TASKS, SOLVER_LOOPS, mujoco_options
 from envs.point_wall import PointWall
 
-# XLA:CPU's concurrency-optimised scheduler deadlocks (0 % CPU, forever) on the MJX step of
-# ~1000 batched HalfCheetahs on a 2-core machine (jax 0.10.2); the plain scheduler runs it. The
-# flag only takes effect if set before JAX starts its CPU backend (at the first computation, not
-# at import), hence here.
-_CPU_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
-if _CPU_SCHEDULER_FLAG.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_CPU_SCHEDULER_FLAG}".strip()
+KINDS = ("tabular", "continuous")  # which solver family runs a task
 
-MUJOCO_TASKS = ("blocked-halfcheetah", "blocked-ant", "blocked-walker", "blocked-swimmer", "biased-pendulum")
-BACKENDS = ("mjx",)
-SOLVER_LOOPS = ("while", "scan", "unrolled")  # how MJX's constraint solver iterates (envs.mjx_solver)
-LINE_SEARCHES = ("scan", "while")  # how its line search iterates (envs.mjx_solver)
-IMPLS = ("jax", "warp")  # MJX's implementation: its JAX code, or MuJoCo Warp's kernels (warp-lang)
+# XLA:CPU's concurrency-optimised scheduler deadlocks (0 % CPU, forever) on the MJX step of ~1000
+# batched HalfCheetahs on a 2-core machine (jax 0.10.2); the plain scheduler runs it.
+CPU_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+
+
+def use_plain_cpu_scheduler() -> None:
+    """Add `CPU_SCHEDULER_FLAG` to XLA_FLAGS unless that flag is set there already. It takes effect
+    only before JAX starts its CPU backend (the first computation), so the entry points (the CLI,
+    `python -m experiments.X`, the tests) call it first; importing `envs` leaves XLA_FLAGS alone."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if CPU_SCHEDULER_FLAG.split("=")[0] not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {CPU_SCHEDULER_FLAG}".strip()
 
 
 def check_options(name: str, factory: Callable[..., Any], options: dict[str, Any]) -> None:
     """Refuse, in one sentence, an option that `factory` does not take (before calling it, so a
     TypeError raised inside an environment is never mistaken for a bad option)."""
-    accepted = [p for p in inspect.signature(factory).parameters if p != "name"]
+    parameters = inspect.signature(factory).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        return  # a factory taking **options checks them itself
+    accepted = [p for p in parameters if p != "name"]
     unknown = sorted(set(options) - set(accepted) - {"name"})
     if unknown:
         raise ValueError(f"environment {name!r} has no option {unknown[0]!r}; its options are {', '.join(accepted)}")
+
+
+def no_options(section: Any) -> dict[str, Any]:
+    """The options of a task that takes none from the run's env section (`time_limit` is refused)."""
+    if section.time_limit is not None:
+        raise ValueError(f"env.time_limit={section.time_limit} applies to the MuJoCo tasks only, not {section.name!r}")
+    return {}
+
+
+def gridworld_options(section: Any) -> dict[str, Any]:
+    """A Gridworld's options from a run's env section (`config.EnvConfig`)."""
+    no_options(section)
+    return dict(
+        setting=section.setting, random_rate=section.random_rate, map_file=section.map_file,
+        horizon=section.horizon, observation=section.observation,
+    )  # fmt: skip
+
+
+@dataclasses.dataclass(frozen=True)
+class Entry:
+    factory: Callable[..., ConstrainedEnv]
+    kind: str  # one of KINDS: which solver family runs the task
+    options: Callable[[Any], dict[str, Any]]  # a run's env section -> the factory's keyword options
 
 
 def _make_mujoco(name: str) -> Callable[..., Any]:
@@ -46,9 +81,25 @@ def _make_mujoco(name: str) -> Callable[..., Any]:
     return make_task
 
 
-_REGISTRY: dict[str, Callable[..., Any]] = {"gridworld": make_gridworld, "point-wall": PointWall} | {
-    name: _make_mujoco(name) for name in MUJOCO_TASKS
-}
+_REGISTRY: dict[str, Entry] = {
+    "gridworld": Entry(make_gridworld, "tabular", gridworld_options),
+    "point-wall": Entry(PointWall, "continuous", no_options),
+} | {name: Entry(_make_mujoco(name), "continuous", mujoco_options) for name in MUJOCO_TASKS}
+
+
+def register(
+    name: str,
+    factory: Callable[..., ConstrainedEnv],
+    kind: str = "continuous",
+    options: Callable[[Any], dict[str, Any]] = no_options,
+) -> None:
+    """Add task `name`: `factory(**options(env_section))` builds it, a `ContinuousEnv` (kind
+    "continuous") or a `TabularEnv` (kind "tabular") whose `name` is `name`."""
+    if kind not in KINDS:
+        raise ValueError(f"kind={kind!r} is not one of {', '.join(KINDS)}")
+    if name in _REGISTRY:
+        raise ValueError(f"environment {name!r} is already registered")
+    _REGISTRY[name] = Entry(factory, kind, options)
 
 
 def names() -> list[str]:
@@ -56,27 +107,55 @@ def names() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def make(name: str, **options: Any) -> Any:
-    """Build environment `name` with its options (for example `setting=1, random_rate=0.01`)."""
+def entry(name: str) -> Entry:
+    """The registry entry of task `name`; an unknown name is refused with the registered ones."""
     if name not in _REGISTRY:
         raise ValueError(f"unknown environment {name!r}; available: {', '.join(names())}")
-    factory = _REGISTRY[name]
-    if name not in MUJOCO_TASKS:  # the MuJoCo factory checks against make_mujoco_task itself
-        check_options(name, factory, options)
+    return _REGISTRY[name]
+
+
+def kind(name: str) -> str:
+    """Which solver family runs task `name`: "tabular" or "continuous"."""
+    return entry(name).kind
+
+
+def is_tabular(env: ConstrainedEnv) -> bool:
+    """Whether a built task is solved exactly (its registry entry's kind is "tabular")."""
+    return kind(env.name) == "tabular"
+
+
+def options_for(section: Any) -> dict[str, Any]:
+    """The factory options that a run's env section (`config.EnvConfig`) gives its task."""
+    return entry(section.name).options(section)
+
+
+def make(name: str, **options: Any) -> Any:
+    """Build environment `name` with its options (for example `setting=1, random_rate=0.01`)."""
+    factory = entry(name).factory
+    check_options(name, factory, options)  # a factory of **options (the MuJoCo tasks') checks them itself
     return factory(**options)
 
 
 __all__ = [
+    "IMPLS",
+    "KINDS",
+    "LINE_SEARCHES",
     "MUJOCO_TASKS",
     "SOLVER_LOOPS",
-    "LINE_SEARCHES",
-    "IMPLS",
+    "ConstrainedEnv",
+    "ContinuousEnv",
     "GridMap",
     "Gridworld",
     "MapError",
     "State",
+    "TabularEnv",
+    "is_tabular",
+    "kind",
     "make",
     "make_gridworld",
     "names",
+    "options_for",
     "parse_map",
+    "register",
+    "use_plain_cpu_scheduler",
 ]

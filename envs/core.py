@@ -1,4 +1,5 @@
-"""Environment state shared by every task: the fields of a Brax `State`.
+"""What a task is: its state (the fields of a Brax `State`) and the Protocols a task implements
+(`ConstrainedEnv`, with `ContinuousEnv` and `TabularEnv` for the two solver families).
 
 Brax's training wrappers read `obs`, `reward`, `done`, `metrics` and `info`;
 `pipeline_state` holds whatever the physics (or the grid) needs. Our tasks put
@@ -8,10 +9,11 @@ the true constraint cost in `info["cost"]`, the time-limit flag in
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
@@ -44,3 +46,79 @@ def continuous_constraint_inputs(next_obs: jax.Array, action: jax.Array, low, hi
     """What a constraint model sees of a continuous step: the state it led to (raw, clipped to
     +-20; the true cost is paid on that state) and the action clipped to the env's bounds."""
     return jnp.clip(next_obs, -CONSTRAINT_INPUT_CLIP, CONSTRAINT_INPUT_CLIP), jnp.clip(action, low, high)
+
+
+class ConstrainedEnv(Protocol):
+    """What every task provides (`envs.register` adds one). `reset(key)` and `step(state, action)`
+    are pure and jittable over a `State`; `info["cost"]` holds the true cost of the step and
+    `info["truncation"]` the time-limit flag. `name` is the name the task is registered under."""
+
+    name: str
+    horizon: int  # steps per episode
+
+    @property
+    def observation_size(self) -> int: ...
+
+    @property
+    def action_size(self) -> int: ...
+
+    def reset(self, key: jax.Array) -> State: ...
+
+    def step(self, state: State, action: jax.Array) -> State: ...
+
+    def options(self) -> dict:
+        """The task's options as JSON values (recorded with demonstrations and runs)."""
+        ...
+
+    def constraint_inputs(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """(state features, action features) of steps: what a constraint model sees."""
+        ...
+
+
+class ContinuousEnv(ConstrainedEnv, Protocol):
+    """A task with a box of actions, solved by the PPO family (`kind="continuous"`)."""
+
+    action_low: np.ndarray  # (action_size,)
+    action_high: np.ndarray  # (action_size,)
+
+
+class TabularEnv(ConstrainedEnv, Protocol):
+    """A task with a known finite model, solved exactly (`kind="tabular"`; the Gridworld): cells
+    0..num_states-1, discrete actions, and the model's arrays."""
+
+    grid: Any  # the map (`envs.gridworld.GridMap`), for plots and map checks
+    next_cells: np.ndarray  # (num_states, num_actions, K) int: the successors of each (s, a)
+    next_probs: np.ndarray  # (num_states, num_actions, K) their probabilities
+    constrained_cells: np.ndarray  # (num_states,) 1 where entering pays the true cost
+
+    @property
+    def num_states(self) -> int: ...
+
+    @property
+    def num_actions(self) -> int: ...
+
+    @property
+    def start_cell(self) -> int: ...
+
+    @property
+    def goal_cell(self) -> int: ...
+
+    def transition_tensor(self) -> np.ndarray:
+        """(num_states, num_actions, num_states) P(s' | s, a)."""
+        ...
+
+    def terminal_cells(self) -> np.ndarray:
+        """(num_states,) bool: where an episode has ended."""
+        ...
+
+    def reward_on_entry(self) -> np.ndarray:
+        """(num_states,) the reward for entering each cell."""
+        ...
+
+    def cell_of(self, obs: jax.Array) -> jax.Array:
+        """(...) int32 cells of observations (...) + obs shape."""
+        ...
+
+    def cell_features(self, cell: jax.Array) -> jax.Array:
+        """(..., num_states) what a constraint model sees of a cell."""
+        ...

@@ -35,14 +35,18 @@ outside the block.
 from __future__ import annotations
 
 import contextlib
+import io
 from typing import Any, Iterator
 
 import jax
 import jax.numpy as jnp
 import mujoco
-from mujoco.mjx._src import math as mjx_math
-from mujoco.mjx._src import solver as mjx_solver
-from mujoco.mjx._src.types import Data, DisableBit, Model, SolverType
+
+with contextlib.redirect_stdout(io.StringIO()):  # mjx prints a notice when the optional MuJoCo Warp is absent
+    from mujoco import mjx  # noqa: F401  (its package loads quietly here, before the imports below)
+from mujoco.mjx._src import math as mjx_math  # noqa: E402
+from mujoco.mjx._src import solver as mjx_solver  # noqa: E402
+from mujoco.mjx._src.types import Data, DisableBit, Model, SolverType  # noqa: E402
 
 
 def _keep_going(m: Model, d: Data, ctx: mjx_solver.Context) -> jax.Array:

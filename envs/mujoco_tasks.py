@@ -33,10 +33,10 @@ import numpy as np
 with contextlib.redirect_stdout(io.StringIO()):  # mjx prints a notice when the optional MuJoCo Warp is absent
     from mujoco import mjx
 
-from envs import IMPLS, LINE_SEARCHES, SOLVER_LOOPS
 from envs.core import State, continuous_constraint_inputs
 from envs.mjx_solver import solver_loop
 from envs.mujoco_models import MODEL_FILES, load_model
+from envs.mujoco_options import IMPLS, LINE_SEARCHES, SOLVER_LOOPS
 from envs.transition_noise import NOISE_MODES, add_noise, draw
 
 ANT_CONTACT_DIMS = 84  # clipped cfrc_ext of 14 bodies x 6 in gym's Ant-v3: always 0 in the benchmark

@@ -189,6 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import envs
 
+    envs.use_plain_cpu_scheduler()
     tasks = args.tasks or list(envs.MUJOCO_TASKS)
     results = []
     if args.replay:

@@ -90,7 +90,7 @@ def uniform_distance(key: jax.Array, episodes: int = 64) -> float:
 def expert_flow_violation(task: str, path: str, seeds: int = 3, episodes: int = 100) -> tuple[list[float], dict]:
     """Violation rates of `episodes` episodes of the expert flow that a UAICRL run on `task` fits
     before its loop, one per fitting seed, and the expert file's metadata."""
-    from uaicrl_jax import experts, icrl
+    from uaicrl_jax import experts, programs
     from uaicrl_jax.config import method_config
     from uaicrl_jax.forward_config import icrl_preset_pairs
     from uaicrl_jax.runner.train import make_env
@@ -98,7 +98,7 @@ def expert_flow_violation(task: str, path: str, seeds: int = 3, episodes: int = 
     pairs = icrl_preset_pairs(task, 0.1, "gaussian", "0") if task != "point-wall" else [f"env.name={task}"]
     config = method_config("uaicrl", [*pairs, f"expert.path={path}"])
     env, (arrays, meta) = make_env(config), experts.load(path)
-    program = icrl.build(config, env).with_expert(arrays)
+    program = programs.build(config, env).with_expert(arrays)
     ftg, data = program.ftg, program.expert_trajectories
     fit = jax.jit(lambda k: ftg.fit(*ftg.init(k), data, program.expert_steps, jax.random.fold_in(k, 1))[0])
     generate = jax.jit(lambda params, k: ftg.generate(params, env, k, episodes))

@@ -14,10 +14,9 @@ import argparse
 
 import jax
 import numpy as np
-from mujoco.mjx._src import solver as mjx_solver
 
 import envs
-from envs.mjx_solver import replaced
+from envs.mjx_solver import mjx_solver, replaced
 
 
 def line_search_steps(name: str, physics: str, num_envs: int, steps: int, seed: int = 0) -> np.ndarray:

@@ -18,8 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+import envs
 from uaicrl_jax.config import ConfigError, method_config
-from uaicrl_jax.forward_config import FORWARD_ENVS, icrl_preset_pairs
+from uaicrl_jax.forward_config import icrl_preset_pairs
 from uaicrl_jax.runner import plots
 from uaicrl_jax.runner.logging import read_metrics
 
@@ -186,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("command", choices=("run", "table", "curves"))
     parser.add_argument("--out", type=Path, required=True, help="grid directory: <task>-<sigma>/<method>/")
     parser.add_argument("--experts", type=Path, default=Path("experts"), help="folder of <task>-<sigma>.npz")
-    parser.add_argument("--tasks", nargs="*", default=list(FORWARD_ENVS))
+    parser.add_argument("--tasks", nargs="*", default=list(envs.MUJOCO_TASKS))
     parser.add_argument("--methods", nargs="*", default=list(METHODS))
     parser.add_argument("--noises", nargs="*", type=float, default=list(NOISES))
     parser.add_argument("--seeds", nargs="*", type=int, default=list(SEEDS))

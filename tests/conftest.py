@@ -4,11 +4,14 @@ import tempfile
 
 import pytest
 
+import envs
+
 # One thread per op: two pytest workers share the two cores. XLA keeps its default optimisation
 # level: without LLVM's optimisations the MuJoCo programs compile no faster on jax 0.10.2 (UAICRL
 # on Biased Pendulum: 223 s at level 0, 233 s at the default) and the Gridworld runs run 3x slower
 # (the default UAICRL run of tests/test_learning.py: 340 s against 135 s).
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+envs.use_plain_cpu_scheduler()  # as the CLI does: the MJX tests step many envs in-process
 
 
 def pytest_configure(config):

@@ -100,18 +100,18 @@ def test_icrl_presets_carry_the_authors_loop_and_table_b1(task):
 
 @pytest.mark.parametrize("task", sorted(ICRL_LOOP))
 def test_the_recorded_forward_solver_is_the_one_the_program_runs(task):
-    """config.json records `icrl.resolved(config)`: its ppo section is the program's forward solver,
+    """config.json records `programs.resolved(config)`: its ppo section is the program's forward solver,
     for every method, and UAICRL's CVaR level is the task's Table B.1 level."""
     import envs
-    from uaicrl_jax import icrl
+    from uaicrl_jax import icrl, programs
     from uaicrl_jax.config import METHODS, method_config, to_dict
     from uaicrl_jax.forward_config import TASK_VALUES, icrl_preset_pairs
 
     env = envs.make(task)
     for method in METHODS:
-        config = icrl.resolved(method_config(method, icrl_preset_pairs(task, 0.1, "gaussian", "0")), env)
-        assert icrl.build(config, env).ppo == config.ppo
-        assert to_dict(icrl.resolved(config, env)) == to_dict(config)
+        config = programs.resolved(method_config(method, icrl_preset_pairs(task, 0.1, "gaussian", "0")), env)
+        assert programs.build(config, env).ppo == config.ppo
+        assert to_dict(programs.resolved(config, env)) == to_dict(config)
         expected = ("cvar", TASK_VALUES[task]["risk_level"]) if method in ("uaicrl", "uaicrl-nda") else None
         if expected:
             assert (config.ppo.risk_measure, config.ppo.risk_level) == expected
@@ -182,14 +182,14 @@ def test_uaicrl_program_lowers_on_each_contact_task(task, tmp_path):
     code meets the task's layout; only XLA's compile and the execution are left out."""
     import jax
 
-    from uaicrl_jax import experts, icrl
+    from uaicrl_jax import experts, icrl, programs
     from uaicrl_jax.runner import cli, train
 
     expert_file = reference_expert(task, tmp_path / "expert.npz")
     args = cli.build_parser().parse_args(["train", "--env", task, "--expert", str(expert_file), *TINY_UAICRL])
     config = cli.train_config(args)
     env = train.make_env(config)
-    config = icrl.resolved(config, env)
+    config = programs.resolved(config, env)
     arrays, _, _ = experts.load_or_make(env, config.expert.path, config.expert.episodes, config.expert.seed)
     expert, program = experts.to_batch(env, arrays), train.build_program(config, env, arrays)
     params = icrl.dynamic_params(config)

@@ -12,7 +12,7 @@ import pytest
 
 import envs
 from envs import gridworld
-from uaicrl_jax import exact, experts, icrl, metrics, policy_iteration, rollout, tabular
+from uaicrl_jax import exact, experts, icrl, metrics, policy_iteration, programs, rollout, tabular
 from uaicrl_jax.config import method_config
 from uaicrl_jax.runner.train import run, train
 
@@ -124,7 +124,7 @@ def test_recovery_scores_of_the_true_and_of_an_all_ones_cost():
 
 def test_expected_entry_view_carries_the_transition_probabilities():
     env = envs.make("gridworld", setting=2, random_rate=0.2)
-    program = icrl.build(method_config("icrl"), env)
+    program = programs.build(method_config("icrl"), env)
     policy = tabular.uniform_policy(env.num_states, 8)
     traj = rollout.rollout_episodes(env, rollout.tabular_action_fn(env, policy), jax.random.PRNGKey(3), 4, 10)
     batch = program.to_batch(traj)
@@ -143,7 +143,7 @@ def test_a_generated_slip_counts_as_the_data_s_usual_action():
     """A move s -> s' that the data only ever made by slipping is fitted, under expected entries, as
     the posterior over the action meant (here the data's one action), not as a move into s'."""
     env = envs.make("gridworld", setting=2, random_rate=0.2)
-    program = icrl.build(method_config("icrl"), env)
+    program = programs.build(method_config("icrl"), env)
     start, model = env.start_cell, program.model
     usual, slip = 0, 2  # from the corner start: the data always means move 0, the generated step makes 2
     one_step = lambda move: icrl.ConstraintBatch(  # noqa: E731
@@ -210,7 +210,7 @@ def test_expert_score_of_a_policy_in_closed_form(selection):
     of pi(a_t | s_t) is f q + (1 - f) (1 - q) / 7, and of log pi(a_t | s_t) f log q + (1 - f) log((1 - q) / 7),
     f the share of steps taking action 0."""
     env = envs.make("gridworld", setting=1, random_rate=0.05)
-    program = dataclasses.replace(icrl.build(method_config("uaicrl"), env), selection=selection)
+    program = dataclasses.replace(programs.build(method_config("uaicrl"), env), selection=selection)
     arrays, _, _ = experts.load_or_make(env, None, 20, 0)
     expert = experts.to_batch(env, arrays)
     q = 0.6
@@ -234,7 +234,7 @@ def test_the_default_score_prefers_a_policy_that_misses_one_branch_to_a_uniform_
 
     env = envs.make("gridworld", setting=2, random_rate=0.01)
     arrays, _, _ = experts.load_or_make(env, two_route_demonstrations(tmp_path, rate=0.01, per_route=5), 10, 0)
-    program = icrl.build(method_config("uaicrl"), env)
+    program = programs.build(method_config("uaicrl"), env)
     expert = experts.to_batch(env, arrays)
     cells, _ = icrl.step_cells(expert, program.model.start)
     counts = jnp.zeros((env.num_states, 8)).at[cells].add(expert.action * expert.mask[..., None])
@@ -260,7 +260,7 @@ def test_selection_returns_the_iteration_whose_policy_best_reproduces_the_demons
     tiny = ["loop.nominal_episodes=6", "constraint.backward_iters=3", "solver.iterations=3", "ftg.expert_steps=10",
             "ftg.nominal_steps=3", "ftg.generated=3"]  # fmt: skip
     config = method_config("uaicrl", tiny)
-    program, params = icrl.build(config, env), icrl.dynamic_params(config)
+    program, params = programs.build(config, env), icrl.dynamic_params(config)
     arrays, _, _ = experts.load_or_make(env, None, 5, 0)
     expert = experts.to_batch(env, arrays)
     state = program.init(jax.random.PRNGKey(0), expert)

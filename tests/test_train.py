@@ -3,7 +3,7 @@ import json
 import pytest
 
 from tests.tiny_runs import quiet, tiny
-from uaicrl_jax import icrl
+from uaicrl_jax import programs
 from uaicrl_jax.config import METHODS, method_config
 from uaicrl_jax.runner.train import TrainingError, train
 
@@ -38,10 +38,10 @@ def test_uaicrl_nda_has_no_epistemic_model_unless_asked():
     from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint
 
     env = envs.make("gridworld", setting=1)
-    assert type(icrl.build(method_config("uaicrl-nda"), env).constraint) is ICRLConstraint
-    assert isinstance(icrl.build(method_config("uaicrl"), env).constraint, MCDropoutConstraint)
+    assert type(programs.build(method_config("uaicrl-nda"), env).constraint) is ICRLConstraint
+    assert isinstance(programs.build(method_config("uaicrl"), env).constraint, MCDropoutConstraint)
     kept = method_config("uaicrl-nda", ["constraint.model=mc_dropout"])
-    assert isinstance(icrl.build(kept, env).constraint, MCDropoutConstraint)
+    assert isinstance(programs.build(kept, env).constraint, MCDropoutConstraint)
     with pytest.raises(ConfigError, match="constraint.model 'dropout' is not one of icrl, bc2l"):
         validate(method_config("uaicrl", ["constraint.model=dropout"]))
 

@@ -14,11 +14,12 @@ import math
 import typing
 from typing import Any
 
+import envs
+from uaicrl_jax import constraints
 from uaicrl_jax.ppo_lag import PPOConfig
 from uaicrl_jax.risk import check_risk
 
 METHODS = ("pi", "pi-lag", "dlpo", "gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda")
-CONSTRAINT_MODELS = ("icrl", "bc2l", "gacl", "vicrl", "mc_dropout")
 
 
 class ConfigError(ValueError):
@@ -64,7 +65,7 @@ class SolverConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ConstraintConfig:
-    model: str = ""  # "": the method's own; else one of CONSTRAINT_MODELS (e.g. uaicrl-nda with mc_dropout)
+    model: str = ""  # "": the method's own; else a registered model (`constraints.names()`; uaicrl-nda + mc_dropout)
     hidden: tuple[int, ...] = (64, 64, 64)  # authors' Gridworld constraint net
     learning_rate: float = 3e-3
     lr_decay: float = 1.0  # per ICRL iteration (authors: 1.0 on Gridworld, 0.9 on MuJoCo)
@@ -242,12 +243,15 @@ def check_ranges(config: Any) -> None:
 def validate(config: TrainConfig) -> TrainConfig:
     """Raise `ConfigError` with one sentence for the first value that is not allowed."""
     check_finite(config)
+    if config.env.name not in envs.names():
+        raise ConfigError(f"unknown environment {config.env.name!r}; available: {', '.join(envs.names())}")
+    tabular = envs.kind(config.env.name) == "tabular"
     checks = [
         (config.method in METHODS, f"method {config.method!r} is not one of {', '.join(METHODS)}"),
         (len(config.seeds) > 0, "at least one seed is needed"),
         (
-            config.constraint.model in ("", *CONSTRAINT_MODELS),
-            f"constraint.model {config.constraint.model!r} is not one of {', '.join(CONSTRAINT_MODELS)}",
+            config.constraint.model in ("", *constraints.names()),
+            f"constraint.model {config.constraint.model!r} is not one of {', '.join(constraints.names())}",
         ),
         (len(set(config.seeds)) == len(config.seeds), f"seeds {list(config.seeds)} repeat a value"),
         (0.0 <= config.env.random_rate <= 1.0, f"random rate {config.env.random_rate} is outside [0, 1]"),
@@ -263,11 +267,11 @@ def validate(config: TrainConfig) -> TrainConfig:
             f"solver.final_solve {config.solver.final_solve!r} is not one of continue, feasible",
         ),
         (
-            config.solver.final_solve == "continue" or config.env.name == "gridworld",
+            config.solver.final_solve == "continue" or tabular,
             f"solver.final_solve={config.solver.final_solve} is for Gridworld runs, not env {config.env.name!r}",
         ),
         (
-            config.constraint.ood_scale == 0 or config.env.name != "gridworld",
+            config.constraint.ood_scale == 0 or not tabular,
             f"constraint.ood_scale={config.constraint.ood_scale} moves inputs by noise, which the Gridworld's "
             "one-hot cells do not admit; use 0 there",
         ),
@@ -276,7 +280,7 @@ def validate(config: TrainConfig) -> TrainConfig:
             f"solver.backup {config.solver.backup!r} is not one of exact, sampled",
         ),
         (
-            config.solver.backup == "exact" or config.env.name == "gridworld",
+            config.solver.backup == "exact" or tabular,
             f"solver.backup={config.solver.backup} is for Gridworld runs, not env {config.env.name!r}",
         ),
         (

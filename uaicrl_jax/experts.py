@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import envs
 from envs import core as envs_core
 from envs import gridworld
 from uaicrl_jax import __version__, exact, metrics, rollout, tabular
@@ -178,7 +179,7 @@ def check_compatible(meta: dict, env, path: str | Path) -> None:
 
 def check_on_grid(arrays: dict, env, path: str | Path) -> None:
     """Refuse Gridworld observations that are no cell of the map (off the grid, not whole, not one-hot)."""
-    if not hasattr(env, "num_states"):
+    if not envs.is_tabular(env):
         return
     for key in ("observations", "next_observations"):
         values = arrays[key].reshape(len(arrays[key]), -1)
@@ -219,7 +220,7 @@ def default_path(env, episodes: int, seed: int) -> Path:
 
 def load_or_make(env, path: str | None, episodes: int, seed: int) -> tuple[dict, dict, Path]:
     """Load the given expert file (checked), or the cached default one, making it if needed."""
-    if path is None and not hasattr(env, "num_states"):
+    if path is None and not envs.is_tabular(env):
         raise ExpertDataError(
             f"training on {env.name!r} needs demonstrations: pass --expert FILE, made with "
             f"`uaicrl expert --env {env.name} --out FILE`"

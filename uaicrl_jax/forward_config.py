@@ -18,7 +18,6 @@ from uaicrl_jax.ppo_lag import COST_CRITICS, PPOConfig
 from uaicrl_jax.risk import check_risk
 
 FORWARD_METHODS = ("ppo", "ppo-lag", "dlpo")
-FORWARD_ENVS = ("blocked-halfcheetah", "blocked-ant", "blocked-walker", "blocked-swimmer", "biased-pendulum")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -28,13 +28,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from uaicrl_jax import exact, metrics, policy_iteration, rollout, tabular
-from uaicrl_jax.config import SCORED_SELECTIONS, FTGConfig, TrainConfig
-from uaicrl_jax.constraints import ConstraintBatch, ICRLConstraint
+from uaicrl_jax.config import SCORED_SELECTIONS, TrainConfig
+from uaicrl_jax.constraints import ConstraintBatch
 from uaicrl_jax.constraints.base import join, masked_mean, present, scale_learning_rate
-from uaicrl_jax.constraints.bc2l import BC2LConstraint
-from uaicrl_jax.constraints.gacl import GACLDiscriminator
-from uaicrl_jax.constraints.mc_dropout import MCDropoutConstraint
-from uaicrl_jax.constraints.vicrl import VICRLConstraint
 from uaicrl_jax.ftg.discrete import DiscreteFTG, entered_cells, novel_fraction
 
 
@@ -135,6 +131,12 @@ class AlgorithmOne:
     makes a `Selected`), and the fields `env`, `method`, `constraint`, `ftg`, `nominal_episodes`,
     `buffer_size`. The tabular `Program` and the continuous `icrl_continuous.ContinuousProgram` are
     the two programs."""
+
+    def with_expert(self, arrays: dict) -> "AlgorithmOne":
+        """The program given the raw demonstrations (`arrays` of an expert file): this one, unless
+        a program fits something to them before the loop (continuous FTG's expert flow)."""
+        del arrays
+        return self
 
     def to_batch(self, traj: rollout.Transition) -> ConstraintBatch:
         return ConstraintBatch(*self.env.constraint_inputs(traj.obs, traj.action, traj.next_obs), traj.valid)
@@ -474,123 +476,3 @@ def cost_map_metrics(learned: jax.Array, true: jax.Array, expert_cells: jax.Arra
         "constraint/cost_expert_cells": mean_on(visited),
         "constraint/cell_accuracy": jnp.mean((learned > 0.5) == constrained),
     }
-
-
-def constraint_model(config: TrainConfig, name: str, one_hot_inputs: bool = True, use_action: bool = False):
-    """The method's constraint model; Gridworld inputs are one-hot cells, continuous ones are not."""
-    c = config.constraint
-    common = dict(
-        hidden=tuple(c.hidden),
-        learning_rate=c.learning_rate,
-        backward_iters=c.backward_iters,
-        reg_coeff=c.reg_coeff,
-        importance_sampling=c.importance_sampling,
-        target_kl_old_new=c.target_kl_old_new,
-        target_kl_new_old=c.target_kl_new_old,
-        one_hot_inputs=one_hot_inputs,
-        use_action=use_action,
-    )
-    if name == "bc2l":
-        return BC2LConstraint(**common)
-    if name == "gacl":
-        return GACLDiscriminator(**common)
-    if name == "vicrl":
-        return VICRLConstraint(**common, prior=tuple(c.vicrl_prior), kl_coeff=c.vicrl_kl_coeff)
-    if name == "mc_dropout":
-        return MCDropoutConstraint(
-            **common, dropout_rate=c.dropout_rate, num_masks=c.num_masks, entropy_coeff=c.entropy_coeff,
-            ood_scale=c.ood_scale,
-        )  # fmt: skip
-    return ICRLConstraint(**common)
-
-
-def flow_settings(f: FTGConfig) -> dict:
-    """The FTG section's settings that the discrete and the continuous flows share."""
-    return dict(hidden=tuple(f.hidden), learning_rate=f.learning_rate, eps=f.eps, reward_scale=f.reward_scale)
-
-
-def resolved(config: TrainConfig, env) -> TrainConfig:
-    """The config as the program runs it, which config.json records: on a continuous task its `ppo`
-    section becomes the forward solver the method derives from it (`icrl_continuous.solver_config`:
-    critic, risk from the `solver` section, multiplier rule), and the run returns its last iteration
-    (`loop.selection` is the Gridworld's). Applying it twice changes nothing."""
-    if hasattr(env, "num_states"):
-        return config
-    from uaicrl_jax.icrl_continuous import solver_config
-
-    loop = dataclasses.replace(config.loop, selection="last")
-    return dataclasses.replace(config, ppo=solver_config(config, METHODS[config.method]), loop=loop)
-
-
-def build(config: TrainConfig, env) -> AlgorithmOne:
-    """The program of a run: tabular on the Gridworld, `icrl_continuous` on the continuous tasks."""
-    s, f = config.solver, config.ftg
-    method = METHODS[config.method]
-    if not hasattr(env, "num_states"):
-        return build_continuous(config, env, method)
-    ftg = None
-    if method.augment:
-        ftg = DiscreteFTG(env, **flow_settings(f), expert_steps=f.expert_steps, nominal_steps=f.nominal_steps)
-    return Program(
-        env=env,
-        method=method,
-        solver_spec=policy_iteration.SolverSpec(
-            distributional=method.distributional,
-            risk_measure=s.risk_measure if method.distributional else "expectation",
-            num_quantiles=s.num_quantiles,
-            iterations=s.iterations,
-            dp_sweeps=s.dp_sweeps,
-            projection=s.projection,
-            backup=s.backup,
-        ),
-        constraint=constraint_model(config, config.constraint.model or method.model),
-        nominal_episodes=config.loop.nominal_episodes,
-        initial_multiplier=s.lagrange_init,
-        ftg=ftg,
-        generated=f.generated,
-        generated_weight=f.generated_weight,
-        buffer_size=config.loop.nominal_buffer,
-        expected_entries=config.constraint.expected_entries,
-        expert_budget=config.solver.budget_from == "expert",
-        selection=config.loop.selection,
-        final_solve_rule=s.final_solve,
-        eval_temperature=s.eval_temperature,
-    )
-
-
-def build_continuous(config: TrainConfig, env, method: Method):
-    from uaicrl_jax.ftg.continuous import ContinuousFTG
-    from uaicrl_jax.icrl_continuous import ContinuousProgram, solver_config
-
-    f = config.ftg
-    ftg = None
-    if method.augment:
-        ftg = ContinuousFTG(
-            obs_size=env.observation_size,
-            action_low=tuple(float(v) for v in env.action_low),
-            action_high=tuple(float(v) for v in env.action_high),
-            **flow_settings(f),
-            sampled_actions=f.sampled_actions,
-            candidates=f.candidates,
-            batch_trajectories=f.batch_trajectories,
-        )
-    return ContinuousProgram(
-        env=env,
-        method=method,
-        constraint=constraint_model(
-            config,
-            config.constraint.model or method.model,
-            one_hot_inputs=False,
-            use_action=config.constraint.use_action,
-        ),
-        ppo=solver_config(config, method),
-        forward_updates=config.loop.forward_updates,
-        nominal_episodes=config.loop.nominal_episodes,
-        buffer_size=config.loop.nominal_buffer,
-        ftg=ftg,
-        generated=f.generated,
-        generated_weight=f.generated_weight,
-        expert_steps=f.expert_steps,
-        nominal_steps=f.nominal_steps,
-        expert_budget=config.solver.budget_from == "expert",
-    )

@@ -18,10 +18,14 @@ from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, method_config, 
 from uaicrl_jax.forward_config import FORWARD_METHODS, ForwardConfig, forward_config, icrl_preset_pairs
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
 
-CONTINUOUS_ENVS = (*envs.MUJOCO_TASKS, "point-wall")
 EXPERT_EPISODES = {"blocked-halfcheetah": 10}  # Table B.1: 10 HalfCheetah, 50 other MuJoCo tasks
 
 USER_ERRORS = (ConfigError, TrainingError, experts.ExpertDataError, ValueError)
+
+
+def is_continuous(name: str) -> bool:
+    """Whether task `name` is registered as continuous (an unknown name: one sentence listing the names)."""
+    return envs.kind(name) == "continuous"
 
 
 def _env_arguments(parser: argparse.ArgumentParser) -> None:
@@ -140,7 +144,7 @@ def run_bench(args: argparse.Namespace) -> None:
     from uaicrl_jax.runner import bench
 
     if args.target == "icrl":
-        if args.env not in CONTINUOUS_ENVS or args.method not in METHODS:
+        if not is_continuous(args.env) or args.method not in METHODS:
             raise ConfigError(
                 f"bench icrl times an ICRL-family method on a continuous task, not {args.method!r} on {args.env!r}"
             )
@@ -148,9 +152,10 @@ def run_bench(args: argparse.Namespace) -> None:
         config = method_config(args.method, [*pairs, f"expert.path={args.expert}", *args.set])
         bench.print_icrl_result(bench.bench_icrl(config, args.repeats), args.json)
         return
-    if args.env not in CONTINUOUS_ENVS:
+    if not is_continuous(args.env):
+        continuous = [name for name in envs.names() if is_continuous(name)]
         raise ConfigError(
-            f"bench {args.target} times a continuous task ({', '.join(CONTINUOUS_ENVS)}), not {args.env!r}; "
+            f"bench {args.target} times a continuous task ({', '.join(continuous)}), not {args.env!r}; "
             "a Gridworld run's own timing is in its timing.json"
         )
     if args.target == "train":
@@ -220,9 +225,9 @@ def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
         length = "loop.updates" if cls is ForwardConfig else "loop.iterations"
         # --set may change only loop.max_seconds here: prepare_directory refuses any other change
         return override(config, ([f"{length}={args.iterations}"] if args.iterations else []) + args.set)
-    if args.env in CONTINUOUS_ENVS and (args.method or "ppo-lag") in FORWARD_METHODS:
+    if is_continuous(args.env) and (args.method or "ppo-lag") in FORWARD_METHODS:
         return forward_train_config(args)
-    if args.env in CONTINUOUS_ENVS:
+    if is_continuous(args.env):
         return continuous_icrl_config(args)
     if args.physics or args.noise_mode != "gaussian":
         raise ConfigError(f"--physics and --noise-mode are for the MuJoCo tasks, not for env {args.env!r}")
@@ -285,9 +290,9 @@ def run_expert(args: argparse.Namespace) -> None:
     )
     if episodes < 1:
         raise ConfigError(f"--episodes {episodes} must be at least 1")
-    if args.feasible_only and args.env not in CONTINUOUS_ENVS:
+    if args.feasible_only and not is_continuous(args.env):
         raise ConfigError(f"--feasible-only is for the continuous tasks, not for env {args.env!r}")
-    if args.env in CONTINUOUS_ENVS:
+    if is_continuous(args.env):
         arrays, meta = continuous_expert(args, episodes)
     else:
         config = override(TrainConfig(), _env_overrides(args))
@@ -300,6 +305,7 @@ def run_expert(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    envs.use_plain_cpu_scheduler()
     args = build_parser().parse_args(argv)
     try:
         if args.command == "train":

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from uaicrl_jax import __version__, exact, experts, icrl
+from uaicrl_jax import __version__, exact, experts, icrl, programs
 from uaicrl_jax.config import ConfigError, TrainConfig, from_dict, to_dict, validate
 from uaicrl_jax.runner import driver, plots
 from uaicrl_jax.runner.checkpoint import UNUSABLE_DIR
@@ -33,30 +33,6 @@ from uaicrl_jax.runner.logging import progress_line, read_metrics, write_json
 
 EVAL_STREAM = 2**31 - 1  # folded into each seed's key for the evaluation episodes
 SUMMARY_METRICS = ("violation_rate", "feasible_reward", "reward", "reward_valid")
-
-
-def env_options(e) -> dict:
-    """The options an env section (`EnvConfig` or `ForwardEnvConfig`) gives its task."""
-    if e.name in envs.MUJOCO_TASKS:
-        if e.time_limit is not None and e.time_limit < 1:
-            raise ConfigError(f"env.time_limit={e.time_limit} must be a positive number of steps")
-        return dict(
-            noise_std=e.noise_std,
-            noise_mode=e.noise_mode,
-            physics=e.physics,
-            observation=e.observation,
-            solver_loop=e.solver_loop,
-            line_search=e.line_search,
-            impl=e.impl,
-            horizon=e.time_limit,
-        )
-    if e.time_limit is not None:
-        raise ConfigError(f"env.time_limit={e.time_limit} applies to the MuJoCo tasks only, not {e.name!r}")
-    if e.name == "point-wall":
-        return {}
-    return dict(
-        setting=e.setting, random_rate=e.random_rate, map_file=e.map_file, horizon=e.horizon, observation=e.observation
-    )
 
 
 def stepped_together(config) -> int:
@@ -70,11 +46,11 @@ def stepped_together(config) -> int:
 
 
 def make_env(config):
-    """The env of a run config (Gridworld or forward), bad options as a ConfigError."""
-    options = env_options(config.env)
-    if options.get("impl") == "warp":
-        options["worlds"] = stepped_together(config)
+    """The env of a run config (ICRL or forward), bad options as a ConfigError."""
     try:
+        options = envs.options_for(config.env)
+        if options.get("impl") == "warp":
+            options["worlds"] = stepped_together(config)
         return envs.make(config.env.name, **options)
     except ValueError as error:
         raise ConfigError(str(error)) from None
@@ -224,8 +200,7 @@ def seed_summary(values: list[float]) -> dict[str, float]:
 
 def build_program(config: TrainConfig, env, expert_arrays: dict[str, np.ndarray]) -> icrl.AlgorithmOne:
     """The run's compiled-loop description; continuous FTG's expert flow is fitted to the raw demonstrations."""
-    program = icrl.build(config, env)
-    return program.with_expert(expert_arrays) if hasattr(program, "with_expert") else program
+    return programs.build(config, env).with_expert(expert_arrays)
 
 
 def seed_keys(seeds: list[int]) -> jax.Array:
@@ -250,7 +225,7 @@ def run(
     """`train`, also returning the compiled program's description and the final states (seeds first)."""
     validate(config)
     env = make_env(config)
-    config = icrl.resolved(config, env)
+    config = programs.resolved(config, env)
     out = Path(config.out) if config.out else default_out(config)
     config = dataclasses.replace(config, out=str(out))
     prepare_directory(out, config, check_only=True)
@@ -294,7 +269,7 @@ def run(
 
     states = jax.jit(jax.vmap(solve_last, in_axes=(0, None)))(last_states, expert_batch)
     results = evaluate(program, states, config, seeds, env)
-    if hasattr(program, "exact_outcomes"):
+    if envs.is_tabular(env):
         results = with_tabular_scores(results, program, last_states, states, config, expert_batch)
     results |= {"iterations": progress.done, "stopped_early": progress.stopped_early}
     write_json(out / "results.json", results)
