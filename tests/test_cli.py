@@ -60,6 +60,22 @@ def test_user_map_trains(tmp_path):
     assert results["options"]["map"] == "S.X..\n.....\n..X.G" and results["options"]["setting"] is None
 
 
+def test_a_runs_config_json_reruns_it_to_the_same_numbers(tmp_path, capsys):
+    first, again = tmp_path / "first", tmp_path / "again"
+    assert main(["train", "--setting", "2", "--method", "pi-lag", "--out", str(first), *FAST]) == 0
+    assert main(["train", "--config", str(first / "config.json"), "--out", str(again)]) == 0
+    results = [json.loads((run / "results.json").read_text()) for run in (first, again)]
+    assert results[0]["per_seed"] == results[1]["per_seed"] and results[1]["options"]["setting"] == 2
+    stored = [json.loads((run / "config.json").read_text())["config"] for run in (first, again)]
+    assert {**stored[0], "out": None} == {**stored[1], "out": None}
+    capsys.readouterr()
+    assert main(["train", "--config", str(first / "config.json"), "--method", "icrl"]) == 2
+    assert "--config runs the config the file describes, so --method cannot be given" in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text("{not json")
+    assert main(["train", "--config", str(tmp_path / "bad.json")]) == 2
+    assert f"--config {str(tmp_path / 'bad.json')!r} is not a readable JSON file" in capsys.readouterr().err
+
+
 def test_config_round_trip_and_overrides():
     config = override(TrainConfig(), ["method=dlpo", "seeds=3,4", "constraint.hidden=32,32", "overwrite=yes"])
     assert config.method == "dlpo" and config.seeds == (3, 4) and config.constraint.hidden == (32, 32)

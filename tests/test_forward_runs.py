@@ -50,6 +50,10 @@ def test_train_writes_results_metrics_checkpoints_and_plots(tmp_path, method, ca
 def test_resume_continues_and_a_changed_config_is_refused(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["train", "--method", "ppo-lag", "--out", str(out), *TINY]) == 0
+    copy = tmp_path / "copy"  # --config reruns a forward run's config.json too, to the same numbers
+    assert main(["train", "--config", str(out / "config.json"), "--out", str(copy)]) == 0
+    per_seed = [json.loads((run / "results.json").read_text())["per_seed"] for run in (out, copy)]
+    assert per_seed[0] == per_seed[1]
     assert main(["train", "--out", str(out), "--resume", "--iterations", "6", "--set", "loop.max_seconds=600"]) == 0
     assert json.loads((out / "results.json").read_text())["updates"] == 6
     assert main(["train", "--out", str(out), "--resume", "--set", "ppo.clip=0.3"]) == 2

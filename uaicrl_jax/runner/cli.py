@@ -14,8 +14,9 @@ from pathlib import Path
 
 import envs
 from uaicrl_jax import experts
-from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, method_config, override
+from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, from_dict, method_config, override, validate
 from uaicrl_jax.forward_config import FORWARD_METHODS, ForwardConfig, forward_config, icrl_preset_pairs
+from uaicrl_jax.forward_config import validate as validate_forward
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
 
 EXPERT_EPISODES = {"blocked-halfcheetah": 10}  # Table B.1: 10 HalfCheetah, 50 other MuJoCo tasks
@@ -67,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="run directory (default: runs/<env>-<method>-<time>)")
     run.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     run.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    run.add_argument("--config", help="re-run a run's resolved config: its config.json (with --out, --set)")
     run.add_argument(
         "--set",
         action="append",
@@ -205,8 +207,7 @@ RESUME_FIXED = {"env": "--env", "setting": "--setting", "random_rate": "--random
 
 def check_resume_flags(args: argparse.Namespace) -> None:
     """Refuse options that a resumed run cannot honour (it continues with its stored config)."""
-    defaults = build_parser().parse_args(["train"])
-    given = [flag for name, flag in RESUME_FIXED.items() if getattr(args, name) != getattr(defaults, name)]
+    given = fixed_flags_given(args)
     if given:
         raise ConfigError(
             f"--resume continues the run as its config.json describes, so {', '.join(given)} cannot be "
@@ -215,7 +216,42 @@ def check_resume_flags(args: argparse.Namespace) -> None:
         )
 
 
+def fixed_flags_given(args: argparse.Namespace, ignored: tuple[str, ...] = ()) -> list[str]:
+    """The flags of RESUME_FIXED (a stored config's own values) given with other than their defaults."""
+    defaults = build_parser().parse_args(["train"])
+    return [
+        flag for name, flag in RESUME_FIXED.items()
+        if name not in ignored and getattr(args, name) != getattr(defaults, name)
+    ]  # fmt: skip
+
+
+def config_from_file(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
+    """The config a --config file holds (a run's config.json, or the config alone as JSON), as a new
+    run: then --iterations, --set, --out and --overwrite."""
+    given = fixed_flags_given(args, ignored=("overwrite",))
+    if given or args.resume:
+        raise ConfigError(
+            f"--config runs the config the file describes, so {', '.join(given) or '--resume'} cannot be "
+            "given with it; change fields with --set section.field=value"
+        )
+    path = Path(args.config)
+    try:
+        stored = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ConfigError(f"--config {str(path)!r} is not a readable JSON file ({error})") from None
+    tree = stored.get("config", stored) if isinstance(stored, dict) else None
+    if not isinstance(tree, dict):
+        raise ConfigError(f"--config {str(path)!r} holds no config (a run's config.json has one under 'config')")
+    cls = TrainConfig if "constraint" in tree else ForwardConfig  # a forward run's config has no constraint
+    config = dataclasses.replace(from_dict(cls, tree), out=args.out, overwrite=args.overwrite, resume=False)
+    length = "loop.updates" if cls is ForwardConfig else "loop.iterations"
+    config = override(config, ([f"{length}={args.iterations}"] if args.iterations else []) + args.set)
+    return validate_forward(config) if cls is ForwardConfig else validate(config)
+
+
 def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
+    if args.config:
+        return config_from_file(args)
     if args.resume:
         if not args.out:
             raise ConfigError("--resume needs --out, the run directory to continue")
