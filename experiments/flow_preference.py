@@ -18,6 +18,7 @@ file's `sampled_violation_rate`).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -92,11 +93,11 @@ def expert_flow_violation(task: str, path: str, seeds: int = 3, episodes: int = 
     before its loop, one per fitting seed, and the expert file's metadata."""
     from uaicrl_jax import experts, programs
     from uaicrl_jax.config import method_config
-    from uaicrl_jax.forward_config import icrl_preset_pairs
+    from uaicrl_jax.forward_config import icrl_preset
     from uaicrl_jax.runner.train import make_env
 
-    pairs = icrl_preset_pairs(task, 0.1, "gaussian", "0") if task != "point-wall" else [f"env.name={task}"]
-    config = method_config("uaicrl", [*pairs, f"expert.path={path}"])
+    preset = icrl_preset("uaicrl", task) if task != "point-wall" else method_config("uaicrl", [f"env.name={task}"])
+    config = dataclasses.replace(preset, expert=dataclasses.replace(preset.expert, path=path))
     env, (arrays, meta) = make_env(config), experts.load(path)
     program = programs.build(config, env).with_expert(arrays)
     ftg, data = program.ftg, program.expert_trajectories

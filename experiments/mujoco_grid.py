@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 import envs
-from uaicrl_jax.config import ConfigError, method_config
-from uaicrl_jax.forward_config import icrl_preset_pairs
+from uaicrl_jax.config import ConfigError, override
+from uaicrl_jax.forward_config import icrl_preset
 from uaicrl_jax.runner import plots
 from uaicrl_jax.runner.logging import read_metrics
 
@@ -73,10 +73,10 @@ def run(args: argparse.Namespace) -> int:
                     print(f"skip {where}: no expert file {expert} (experiments/make_experts.sh)", flush=True)
                     continue
                 resume = (where / "config.json").is_file()
-                pairs = [*icrl_preset_pairs(task, noise, "gaussian", ",".join(str(s) for s in args.seeds)),
-                         f"expert.path={expert}", f"out={where}", f"resume={resume}", *args.set]  # fmt: skip
+                preset = icrl_preset(method, task, noise, seeds=tuple(args.seeds))
+                config = override(preset, [f"expert.path={expert}", f"out={where}", f"resume={resume}", *args.set])
                 print(f"run {where}", flush=True)
-                train(method_config(method, pairs))
+                train(config)
     return 0
 
 

@@ -14,9 +14,9 @@ import pytest
 import envs
 from envs.core import State, continuous_constraint_inputs
 from uaicrl_jax import constraints, experts, programs, train
-from uaicrl_jax.config import ConfigError, method_config, validate
+from uaicrl_jax.config import ConfigError, method_config, override, validate
 from uaicrl_jax.constraints.icrl import ICRLConstraint
-from uaicrl_jax.forward_config import icrl_preset_pairs
+from uaicrl_jax.forward_config import icrl_preset
 from uaicrl_jax.networks import MLP
 from uaicrl_jax.rollout import rollout_episodes
 from uaicrl_jax.runner.train import make_env
@@ -80,8 +80,8 @@ def test_a_registered_environment_and_constraint_model_run_through_train(tmp_pat
     arrays, per_episode = experts.episode_arrays(traj)
     path = experts.save(tmp_path / "expert.npz", arrays, experts.episode_meta(env, per_episode, 0, "scripted"))
 
-    pairs = [*icrl_preset_pairs("test-corridor", 0.0, "gaussian", "0"), *TINY]
-    config = method_config("icrl", [*pairs, f"expert.path={path}", f"out={tmp_path / 'run'}"])
+    preset = icrl_preset("icrl", "test-corridor", noise_std=0.0)  # what `uaicrl train --env test-corridor` starts from
+    config = override(preset, [*TINY, f"expert.path={path}", f"out={tmp_path / 'run'}"])
     program = programs.build(config, make_env(config))
     assert isinstance(program.constraint, LinearLogit)
     params, _ = program.constraint.init(jax.random.PRNGKey(0), 1, 1)

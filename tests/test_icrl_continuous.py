@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from uaicrl_jax.forward_config import ICRL_LOOP, icrl_assignments
+from uaicrl_jax.forward_config import ICRL_LOOP, icrl_preset
 from uaicrl_jax.runner.cli import main
 
 TINY_PPO = ["--set", "ppo.num_envs=8", "--set", "ppo.rollout_steps=16", "--set", "ppo.minibatches=2"]
@@ -91,11 +91,11 @@ def test_a_missing_expert_file_is_refused_in_one_sentence(tmp_path, capsys):
 
 @pytest.mark.parametrize("task", sorted(ICRL_LOOP))
 def test_icrl_presets_carry_the_authors_loop_and_table_b1(task):
-    pairs = dict(pair.split("=", 1) for pair in icrl_assignments(task, 0.1))
+    config = icrl_preset("uaicrl", task, 0.1)
     iterations, updates, episodes, hidden, lr, beta, backward = ICRL_LOOP[task]
-    assert int(pairs["loop.iterations"]) * int(pairs["loop.forward_updates"]) * 10240 >= 5e6
-    assert pairs["constraint.backward_iters"] == str(backward) and pairs["expert.episodes"] == str(episodes)
-    assert pairs["ppo.num_envs"] == "512" and pairs["ppo.rollout_steps"] == "20"
+    assert config.loop.iterations * config.loop.forward_updates * 10240 >= 5e6
+    assert config.constraint.backward_iters == backward and config.expert.episodes == episodes
+    assert config.ppo.num_envs == 512 and config.ppo.rollout_steps == 20
 
 
 @pytest.mark.parametrize("task", sorted(ICRL_LOOP))
@@ -104,12 +104,12 @@ def test_the_recorded_forward_solver_is_the_one_the_program_runs(task):
     for every method, and UAICRL's CVaR level is the task's Table B.1 level."""
     import envs
     from uaicrl_jax import icrl, programs
-    from uaicrl_jax.config import METHODS, method_config, to_dict
-    from uaicrl_jax.forward_config import TASK_VALUES, icrl_preset_pairs
+    from uaicrl_jax.config import METHODS, to_dict
+    from uaicrl_jax.forward_config import TASK_VALUES
 
     env = envs.make(task)
     for method in METHODS:
-        config = programs.resolved(method_config(method, icrl_preset_pairs(task, 0.1, "gaussian", "0")), env)
+        config = programs.resolved(icrl_preset(method, task, 0.1), env)
         assert programs.build(config, env).ppo == config.ppo
         assert to_dict(programs.resolved(config, env)) == to_dict(config)
         expected = ("cvar", TASK_VALUES[task]["risk_level"]) if method in ("uaicrl", "uaicrl-nda") else None

@@ -142,16 +142,21 @@ class TrainConfig:
 
 # What a method means beyond its name: UAICRL's risk-sensitive constraint (paper Eq. 4) uses CVaR;
 # the paper gives no Gridworld level, so we take the 0.25 of its HalfCheetah and Pendulum runs (the
-# continuous presets then set the task's Table B.1 level, `forward_config.icrl_assignments`).
-METHOD_DEFAULTS: dict[str, tuple[str, ...]] = {
-    "uaicrl": ("solver.risk_measure=cvar", "solver.risk_level=0.25"),
-    "uaicrl-nda": ("solver.risk_measure=cvar", "solver.risk_level=0.25"),
-}
+# continuous presets then set the task's Table B.1 level, `forward_config.icrl_preset`).
+CVAR_METHODS = ("uaicrl", "uaicrl-nda")
+
+
+def method_defaults(method: str) -> "TrainConfig":
+    """The default config of `method`."""
+    config = dataclasses.replace(TrainConfig(), method=method)
+    if method not in CVAR_METHODS:
+        return config
+    return dataclasses.replace(config, solver=dataclasses.replace(config.solver, risk_measure="cvar", risk_level=0.25))
 
 
 def method_config(method: str, assignments: list[str] | tuple[str, ...] = ()) -> "TrainConfig":
-    """The default config of a method, then `section.field=value` assignments on top."""
-    return override(TrainConfig(), [f"method={method}", *METHOD_DEFAULTS.get(method, ()), *assignments])
+    """The default config of a method, then `section.field=value` assignments (the CLI's strings) on top."""
+    return override(method_defaults(method), list(assignments))
 
 
 # ---- ranges of the numeric fields --------------------------------------------------------------

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from uaicrl_jax.config import ConfigError, check_finite, check_ranges, override
+from uaicrl_jax.config import ConfigError, TrainConfig, check_finite, check_ranges, method_defaults, override
 from uaicrl_jax.ppo_lag import COST_CRITICS, PPOConfig
 from uaicrl_jax.risk import check_risk
 
@@ -169,47 +169,57 @@ ICRL_LOOP: dict[str, tuple] = {
 # Eq. 8's epistemic term on the continuous tasks (docs/algorithms.md, "Where the epistemic term acts"):
 # the member entropy on the nominal steps moved by one data standard deviation per feature, at the
 # largest alpha of 0.01, 0.1, 1 that kept point-wall's learned cost on the expert steps where it was.
-EPISTEMIC_TERM = ("constraint.entropy_coeff=0.1", "constraint.ood_scale=1.0")
+EPISTEMIC_TERM = dict(entropy_coeff=0.1, ood_scale=1.0)
 
 # PPO fields that an ICRL run derives from its method and `solver` section (`solver_config`)
 METHOD_SET_PPO_FIELDS = ("cost_critic", "risk_measure", "risk_level")
 
 
-def _value(value) -> str:
-    return ",".join(str(v) for v in value) if isinstance(value, (list, tuple)) else str(value)
+def icrl_preset(
+    method: str, task: str, noise_std: float = 0.1, noise_mode: str = "gaussian", seeds: tuple[int, ...] = (0,)
+) -> TrainConfig:
+    """The config an ICRL-family `method` starts from on continuous `task`: the paper's fixed budget
+    (App. B.3; `solver.budget_from=expert` is the alternative), Eq. 8's epistemic term, and on a task
+    of ICRL_LOOP its preset (`with_task_preset`)."""
+    config = method_defaults(method)
+    config = dataclasses.replace(
+        config,
+        env=dataclasses.replace(config.env, name=task, noise_std=noise_std, noise_mode=noise_mode, observation="state"),
+        solver=dataclasses.replace(config.solver, budget_from="fixed"),
+        constraint=dataclasses.replace(config.constraint, **EPISTEMIC_TERM),
+        seeds=tuple(seeds),
+    )
+    return with_task_preset(config, task, noise_std) if task in ICRL_LOOP else config
 
 
-def icrl_assignments(task: str, noise_std: float) -> list[str]:
-    """`section.field=value` settings of an ICRL-family run on `task`: the PPO-Lag preset as its
-    forward solver and the loop and constraint values above (the constraint-net learning rate decays
-    by 0.9 per iteration and sees (s', a), as the authors'). The forward solver's critic and risk
-    follow from the method and the `solver` section (`icrl_continuous.solver_config`), whose risk
-    level is the task's Table B.1 level."""
-    if task not in ICRL_LOOP:
-        return []
+def with_task_preset(config: TrainConfig, task: str, noise_std: float) -> TrainConfig:
+    """`config` with the ICRL loop of `task`: the PPO-Lag preset as its forward solver and the loop and
+    constraint values above (the constraint-net learning rate decays by 0.9 per iteration and sees
+    (s', a), as the authors'). The forward solver's critic and risk follow from the method and the
+    `solver` section (`icrl_continuous.solver_config`), whose risk level is the task's Table B.1 level."""
     iterations, updates, episodes, hidden, lr, beta, backward = ICRL_LOOP[task]
-    ppo = dataclasses.asdict(preset(task, noise_std, "ppo-lag").ppo)
-    pairs = [f"ppo.{name}={_value(value)}" for name, value in ppo.items() if name not in METHOD_SET_PPO_FIELDS]
-    pairs += [
-        f"solver.risk_level={TASK_VALUES[task]['risk_level']}",
-        f"loop.iterations={iterations}", f"loop.forward_updates={updates}", f"loop.nominal_episodes={episodes}",
-        f"loop.eval_episodes={EVAL_EPISODES.get(task, 10)}", "loop.nominal_buffer=0",
-        f"expert.episodes={episodes}", f"constraint.hidden={_value(hidden)}", f"constraint.learning_rate={lr}",
-        f"constraint.reg_coeff={beta}", f"constraint.backward_iters={backward}", "constraint.lr_decay=0.9",
-        "constraint.use_action=True",
+    forward = preset(task, noise_std, "ppo-lag").ppo
+    kept = {name: getattr(config.ppo, name) for name in METHOD_SET_PPO_FIELDS}
+    replace = dataclasses.replace
+    return replace(
+        config,
+        ppo=replace(forward, **kept),
+        solver=replace(config.solver, risk_level=TASK_VALUES[task]["risk_level"]),
+        loop=replace(
+            config.loop, iterations=iterations, forward_updates=updates, nominal_episodes=episodes,
+            eval_episodes=EVAL_EPISODES.get(task, 10), nominal_buffer=0,
+        ),
+        expert=replace(config.expert, episodes=episodes),
+        constraint=replace(
+            config.constraint, hidden=tuple(hidden), learning_rate=lr, reg_coeff=beta, backward_iters=backward,
+            lr_decay=0.9, use_action=True,
+        ),
         # FTG: Table B.1's flow net and rate, M = 50; the authors' K = 1000, lambda = M + 1 and g;
         # ours: F_e fitted for 1000 steps before the loop, F_hat for 100 per iteration, each step on
         # Alg. 3's minibatch of 2 trajectories, and as many generated episodes per flow as nominal ones.
-        "ftg.hidden=256,256", "ftg.learning_rate=0.0003", "ftg.sampled_actions=50", "ftg.candidates=1000",
-        "ftg.reward_scale=51", "ftg.eps=1", f"ftg.generated={episodes}", "ftg.batch_trajectories=2",
-        f"ftg.generated_weight={GENERATED_WEIGHT.get(task, 0.01)}", "ftg.expert_steps=1000", "ftg.nominal_steps=100",
-    ]  # fmt: skip
-    return pairs
-
-
-def icrl_preset_pairs(task: str, noise_std: float, noise_mode: str, seeds: str) -> list[str]:
-    """The settings an ICRL-family run on a continuous task starts from: env, the paper's fixed budget
-    (App. B.3; `solver.budget_from=expert` is the alternative), preset, seeds ("0,1,...")."""
-    return [f"env.name={task}", f"env.noise_std={noise_std}", f"env.noise_mode={noise_mode}",
-            "env.observation=state", "solver.budget_from=fixed", *EPISTEMIC_TERM, *icrl_assignments(task, noise_std),
-            f"seeds={seeds}"]  # fmt: skip
+        ftg=replace(
+            config.ftg, hidden=(256, 256), learning_rate=0.0003, sampled_actions=50, candidates=1000,
+            reward_scale=51.0, eps=1.0, generated=episodes, batch_trajectories=2,
+            generated_weight=GENERATED_WEIGHT.get(task, 0.01), expert_steps=1000, nominal_steps=100,
+        ),
+    )  # fmt: skip

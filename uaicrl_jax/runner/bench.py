@@ -15,7 +15,7 @@ envs, unroll length, minibatches and epochs per update.
 `bench icrl`: where an iteration of Algorithm 1 spends its time on a continuous task: each phase
 (init with F_e's fit, forward, sample, augment: the sets the constraint is fitted to, with the
 replay buffer and FTG, backward, and the whole iteration) compiled and timed apart, seeds vmapped,
-with the preset of `icrl_assignments`.
+with the preset of `icrl_preset`.
 """
 
 from __future__ import annotations

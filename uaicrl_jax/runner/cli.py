@@ -15,7 +15,7 @@ from pathlib import Path
 import envs
 from uaicrl_jax import experts
 from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, from_dict, method_config, override, validate
-from uaicrl_jax.forward_config import FORWARD_METHODS, ForwardConfig, forward_config, icrl_preset_pairs
+from uaicrl_jax.forward_config import FORWARD_METHODS, ForwardConfig, forward_config, icrl_preset
 from uaicrl_jax.forward_config import validate as validate_forward
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
 
@@ -150,8 +150,8 @@ def run_bench(args: argparse.Namespace) -> None:
             raise ConfigError(
                 f"bench icrl times an ICRL-family method on a continuous task, not {args.method!r} on {args.env!r}"
             )
-        pairs = icrl_preset_pairs(args.env, args.noise, "gaussian", ",".join(str(s) for s in range(args.seeds)))
-        config = method_config(args.method, [*pairs, f"expert.path={args.expert}", *args.set])
+        preset = icrl_preset(args.method, args.env, args.noise, seeds=tuple(range(args.seeds)))
+        config = override(preset, [f"expert.path={args.expert}", *args.set])
         bench.print_icrl_result(bench.bench_icrl(config, args.repeats), args.json)
         return
     if not is_continuous(args.env):
@@ -286,14 +286,15 @@ def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
 
 
 def continuous_icrl_config(args: argparse.Namespace) -> TrainConfig:
-    """An ICRL-family method on a continuous task: the task's preset (`icrl_assignments`), then the flags."""
+    """An ICRL-family method on a continuous task: the task's preset (`icrl_preset`), then the flags."""
     if args.method not in METHODS:
         raise ConfigError(f"method {args.method!r} is not one of {', '.join(sorted({*METHODS, *FORWARD_METHODS}))}")
-    pairs = icrl_preset_pairs(args.env, args.noise, args.noise_mode, seed_list(args))
+    preset = icrl_preset(args.method, args.env, args.noise, args.noise_mode)
+    pairs = [f"seeds={seed_list(args)}"]
     optional = {"env.physics": args.physics, "loop.iterations": args.iterations, "solver.risk_measure": args.risk,
                 "solver.risk_level": args.risk_level, "expert.path": args.expert, "out": args.out}  # fmt: skip
     pairs += [f"{key}={value}" for key, value in optional.items() if value is not None]
-    return method_config(args.method, [*pairs, f"overwrite={args.overwrite}", *args.set])
+    return override(preset, [*pairs, f"overwrite={args.overwrite}", *args.set])
 
 
 def continuous_expert(args: argparse.Namespace, episodes: int) -> tuple[dict, dict]:
