@@ -116,7 +116,7 @@ class TabularEnv(ConstrainedEnv, Protocol):
         ...
 
     def cell_of(self, obs: jax.Array) -> jax.Array:
-        """(...) int32 cells of observations (...) + obs shape."""
+        """(...) int32 cells of observations (..., observation_size)."""
         ...
 
     def cell_features(self, cell: jax.Array) -> jax.Array:
