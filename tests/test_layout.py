@@ -71,8 +71,18 @@ def test_no_module_imports_back_into_a_module_that_imports_it():
     graph = import_graph()
     assert "uaicrl_jax.icrl_continuous" in graph["uaicrl_jax.programs"]
     assert find_cycle(graph) is None, f"import circle: {' -> '.join(find_cycle(graph))}"
-    lower = {name for name in graph if name.startswith("envs")}
-    assert not {dep for name in lower for dep in graph[name] if dep.startswith("experiments")}
+
+
+def test_each_layer_imports_only_the_layers_below_it():
+    """envs < uaicrl_jax < uaicrl_jax.runner < experiments (docs/architecture.md); the one exception
+    is the physics check, a command of envs that rolls episodes out with uaicrl_jax.rollout."""
+    layers = ("envs", "uaicrl_jax", "uaicrl_jax.runner", "experiments")
+
+    def layer(name: str) -> int:
+        return max(i for i, prefix in enumerate(layers) if name == prefix or name.startswith(prefix + "."))
+
+    upward = {(a, b) for a, deps in import_graph().items() for b in deps if layer(b) > layer(a)}
+    assert upward == {("envs.physics_check", "uaicrl_jax.rollout")}
 
 
 def test_importing_the_library_leaves_xla_flags_alone_and_prints_nothing():
@@ -92,3 +102,22 @@ def test_importing_the_library_leaves_xla_flags_alone_and_prints_nothing():
     done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=environment, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout == ""
+
+
+def mermaid(graph: dict[str, set[str]]) -> str:
+    """The import graph of the library (experiments left out) as a Mermaid flowchart, one box per
+    package; an arrow a --> b says a imports b."""
+    library = {name: deps for name, deps in graph.items() if not name.startswith("experiments")}
+    packages: dict[str, list[str]] = {}
+    for name in sorted(library):
+        packages.setdefault(name.rsplit(".", 1)[0] if "." in name else name, []).append(name)
+    lines = ["flowchart LR"]
+    for package, names in packages.items():
+        lines += [f"  subgraph pkg_{package.replace('.', '_')} [{package}]"]
+        lines += [*(f"    {n.replace('.', '_')}[{n}]" for n in names), "  end"]
+    lines += [f"  {a.replace('.', '_')} --> {b.replace('.', '_')}" for a in sorted(library) for b in sorted(library[a])]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # python -m tests.test_layout: the graph that docs/architecture.md shows
+    print(mermaid(import_graph()))
