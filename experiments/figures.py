@@ -121,7 +121,7 @@ def fig7(setting: int, rate: float, runs: Path, out: Path) -> Path:
         )
         if program.ftg is not None:
             seed0 = first_seed(states)
-            made = program.ftg.generate(seed0.flows.expert_params, jax.random.PRNGKey(11), 20)
+            made = program.ftg.generate(seed0.flows.expert_params, env, jax.random.PRNGKey(11), 20)
             draw_paths(ax, env, np.asarray(entered_cells(env, made)), "C2", limit=20)
             ax.set_title(ax.get_title() + "\n+ 20 trajectories of the expert flow", fontsize=9)
     fig.suptitle(f"Gridworld setting {setting}, p_s = {rate:g}")

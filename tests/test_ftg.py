@@ -6,7 +6,7 @@ import pytest
 
 import envs
 from uaicrl_jax import experts
-from uaicrl_jax.ftg.discrete import DiscreteFTG, entered_cells, novel_fraction
+from uaicrl_jax.ftg.discrete import CellPaths, DiscreteFTG, entered_cells, novel_fraction
 from uaicrl_jax.ftg.flow_matching import flow_matching_loss, flow_matching_residuals
 from uaicrl_jax.icrl import batch_cells
 
@@ -44,10 +44,11 @@ def test_expert_flow_generates_valid_paths_including_new_ones(setting3):
     env, expert = setting3
     ftg = DiscreteFTG(env)
     params, opt_state = ftg.init(jax.random.PRNGKey(0))
-    data_cells = batch_cells(expert)
-    params, _, loss = jax.jit(lambda p, o: ftg.fit(p, o, data_cells, expert.mask, 300))(params, opt_state)
-    assert float(loss) < 0.01
-    made = jax.jit(lambda p: ftg.generate(p, jax.random.PRNGKey(1), 200))(params)
+    data = CellPaths(batch_cells(expert), expert.mask)
+    fit = jax.jit(lambda p, o: ftg.fit(p, o, data, 300, jax.random.PRNGKey(2)))
+    params, _, fitted = fit(params, opt_state)
+    assert float(fitted["ftg/flow_loss"]) < 0.01
+    made = jax.jit(lambda p: ftg.generate(p, env, jax.random.PRNGKey(1), 200))(params)
     cells = np.asarray(entered_cells(env, made))
     # valid paths of the env: every step is one of the 8 moves (or the stay of an off-grid move)
     previous = np.concatenate([np.full((200, 1), env.start_cell), cells[:, :-1]], axis=1)
@@ -59,7 +60,7 @@ def test_expert_flow_generates_valid_paths_including_new_ones(setting3):
     assert float(made.reward.sum(axis=1).mean()) > 0.9
     assert float((made.cost.sum(axis=1) > 0).mean()) < 0.2
     # and some are paths that no demonstration took
-    assert float(novel_fraction(jnp.asarray(cells), data_cells)) > 0.1
+    assert float(novel_fraction(jnp.asarray(cells), data.cells)) > 0.1
 
 
 def test_novel_fraction():

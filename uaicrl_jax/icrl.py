@@ -31,7 +31,7 @@ from uaicrl_jax import exact, metrics, policy_iteration, rollout, tabular
 from uaicrl_jax.config import SCORED_SELECTIONS, TrainConfig
 from uaicrl_jax.constraints import ConstraintBatch
 from uaicrl_jax.constraints.base import join, masked_mean, present, scale_learning_rate
-from uaicrl_jax.ftg.discrete import DiscreteFTG, entered_cells, novel_fraction
+from uaicrl_jax.ftg.discrete import CellPaths, DiscreteFTG, entered_cells, novel_fraction
 
 
 @dataclasses.dataclass(frozen=True)
@@ -285,9 +285,8 @@ class Program(AlgorithmOne):
         if self.ftg is not None:  # Algorithm 1: F_e is fitted to the demonstrations before the loop
             expert_key, nominal_key = jax.random.split(flow_key)
             expert_params, expert_opt = self.ftg.init(expert_key)
-            expert_params, _, _ = self.ftg.fit(
-                expert_params, expert_opt, batch_cells(expert), expert.mask, self.ftg.expert_steps
-            )
+            demonstrated = CellPaths(batch_cells(expert), expert.mask)
+            expert_params, _, _ = self.ftg.fit(expert_params, expert_opt, demonstrated, self.ftg.expert_steps, flow_key)
             flows = FlowState(expert_params, *self.ftg.init(nominal_key))
         buffer = self.empty_buffer(self.env.num_states)
         solver = policy_iteration.init_state(self.model, self.solver_spec, multiplier)
@@ -320,19 +319,23 @@ class Program(AlgorithmOne):
         Returns the new flow state, the generated expert-labelled and nominal-labelled batches (their
         steps weighted by `generated_weight`) and the FTG metrics."""
         nominal_cells = entered_cells(self.env, traj)
-        nominal_params, nominal_opt, flow_loss = self.ftg.fit(
-            flows.nominal_params, flows.nominal_opt_state, nominal_cells, traj.valid, self.ftg.nominal_steps
+        nominal_params, nominal_opt, fit_metrics = self.ftg.fit(
+            flows.nominal_params,
+            flows.nominal_opt_state,
+            CellPaths(nominal_cells, traj.valid),
+            self.ftg.nominal_steps,
+            key,
         )
-        expert_key, nominal_key = jax.random.split(key)
-        made_expert = self.ftg.generate(flows.expert_params, expert_key, self.generated)
-        made_nominal = self.ftg.generate(nominal_params, nominal_key, self.generated)
+        made_expert, made_nominal = self.ftg.generate_pair(
+            flows.expert_params, nominal_params, self.env, key, self.generated
+        )
         generated = [
             self.intended(self.to_batch(made), self.action_frequencies(data))
             for made, data in ((made_expert, expert), (made_nominal, self.to_batch(traj)))
         ]
         generated = [batch._replace(mask=batch.mask * self.generated_weight) for batch in generated]
         ftg_metrics = {
-            "ftg/nominal_flow_loss": flow_loss,
+            "ftg/nominal_flow_loss": fit_metrics["ftg/flow_loss"],
             "ftg/novel_expert": novel_fraction(entered_cells(self.env, made_expert), batch_cells(expert)),
             "ftg/novel_nominal": novel_fraction(entered_cells(self.env, made_nominal), nominal_cells),
             "ftg/generated_expert_violation": jnp.mean(jnp.sum(made_expert.cost, axis=-1) > 0),

@@ -27,7 +27,7 @@ nominal), and a slip into a constrained cell labelled feasible undoes what the m
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -38,6 +38,14 @@ from uaicrl_jax import rollout
 from uaicrl_jax.constraints.base import adam_with_rate
 from uaicrl_jax.ftg.flow_matching import flow_matching_loss
 from uaicrl_jax.networks import MLP
+
+
+class CellPaths(NamedTuple):
+    """What the discrete flow is fitted to: the cells N trajectories enter, cells (N, T) int (-1
+    after an episode's end), and the mask (N, T) of their valid steps."""
+
+    cells: jax.Array
+    mask: jax.Array
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -176,9 +184,13 @@ class DiscreteFTG:
         data = matching(self._edge_log_flows(raw, False), graph["matched"])
         return data + matching(self._edge_log_flows(raw, True), graph["fringe"])
 
-    def fit(self, params, opt_state, cells: jax.Array, mask: jax.Array, steps: int):
-        """`steps` Adam steps of flow matching on the trajectories' graph; returns the last loss too."""
-        graph = self.data_graph(cells, mask)
+    def fit(
+        self, params: Any, opt_state: Any, data: CellPaths, steps: int, key: jax.Array
+    ) -> tuple[Any, Any, dict[str, jax.Array]]:
+        """`steps` Adam steps of flow matching on the trajectories' graph (deterministic: `key` is
+        unused); the metrics hold the last loss."""
+        del key
+        graph = self.data_graph(data.cells, data.mask)
         optimiser = adam_with_rate(self.learning_rate)
 
         def step(carry, _):
@@ -188,7 +200,7 @@ class DiscreteFTG:
             return (optax.apply_updates(params, updates), opt_state), loss
 
         (params, opt_state), losses = jax.lax.scan(step, (params, opt_state), None, length=steps)
-        return params, opt_state, losses[-1]
+        return params, opt_state, {"ftg/flow_loss": losses[-1]}
 
     # ---- generation -----------------------------------------------------------------------------
     def action_fn(self, params: Any) -> rollout.ActionFn:
@@ -201,11 +213,16 @@ class DiscreteFTG:
 
         return act
 
-    def generate(self, params: Any, key: jax.Array, num: int) -> rollout.Transition:
-        """`num` trajectories sampled from p_F(s' | s) = F(s -> s') / F(s), (num, H, ...): the chosen
-        move is applied exactly (the environment with random rate 0 serves as the state graph)."""
-        exact_moves = dataclasses.replace(self.env, random_rate=0.0)
-        return rollout.rollout_episodes(exact_moves, self.action_fn(params), key, num, self.env.horizon)
+    def generate(self, params: Any, env, key: jax.Array, count: int) -> rollout.Transition:
+        """`count` trajectories sampled from p_F(s' | s) = F(s -> s') / F(s), (count, H, ...): the
+        chosen move is applied exactly (`env`, the flow's own, with random rate 0 is the state graph)."""
+        exact_moves = dataclasses.replace(env, random_rate=0.0)
+        return rollout.rollout_episodes(exact_moves, self.action_fn(params), key, count, env.horizon)
+
+    def generate_pair(self, expert_flow: Any, nominal_flow: Any, env, key: jax.Array, count: int):
+        """`generate` for the expert and the nominal flow, with the two halves of `key`."""
+        expert_key, nominal_key = jax.random.split(key)
+        return self.generate(expert_flow, env, expert_key, count), self.generate(nominal_flow, env, nominal_key, count)
 
 
 def entered_cells(env, traj: rollout.Transition) -> jax.Array:
