@@ -198,8 +198,8 @@ def forward_train_config(args: argparse.Namespace) -> ForwardConfig:
     return forward_config(args.env, args.noise, args.method or "ppo-lag", pairs + args.set)
 
 
-# `uaicrl train` options a resumed run takes from its config.json: giving one with --resume is refused
-RESUME_FIXED = {"env": "--env", "setting": "--setting", "random_rate": "--random-rate", "map_file": "--map",
+# `uaicrl train` options that a stored config.json fixes: refused with --resume and with --config
+STORED_FLAGS = {"env": "--env", "setting": "--setting", "random_rate": "--random-rate", "map_file": "--map",
                 "noise": "--noise", "noise_mode": "--noise-mode", "physics": "--physics", "method": "--method",
                 "seeds": "--seeds", "seed": "--seed", "risk": "--risk", "risk_level": "--risk-level",
                 "expert": "--expert", "overwrite": "--overwrite"}  # fmt: skip
@@ -217,10 +217,10 @@ def check_resume_flags(args: argparse.Namespace) -> None:
 
 
 def fixed_flags_given(args: argparse.Namespace, ignored: tuple[str, ...] = ()) -> list[str]:
-    """The flags of RESUME_FIXED (a stored config's own values) given with other than their defaults."""
+    """The flags of STORED_FLAGS (a stored config's own values) given with other than their defaults."""
     defaults = build_parser().parse_args(["train"])
     return [
-        flag for name, flag in RESUME_FIXED.items()
+        flag for name, flag in STORED_FLAGS.items()
         if name not in ignored and getattr(args, name) != getattr(defaults, name)
     ]  # fmt: skip
 
