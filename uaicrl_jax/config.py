@@ -248,9 +248,10 @@ def check_ranges(config: Any) -> None:
 def validate(config: TrainConfig) -> TrainConfig:
     """Raise `ConfigError` with one sentence for the first value that is not allowed."""
     check_finite(config)
-    if config.env.name not in envs.names():
-        raise ConfigError(f"unknown environment {config.env.name!r}; available: {', '.join(envs.names())}")
-    tabular = envs.kind(config.env.name) == "tabular"
+    try:
+        tabular = envs.kind(config.env.name) == "tabular"
+    except ValueError as error:  # an unknown name, in the registry's own sentence
+        raise ConfigError(str(error)) from None
     checks = [
         (config.method in METHODS, f"method {config.method!r} is not one of {', '.join(METHODS)}"),
         (len(config.seeds) > 0, "at least one seed is needed"),
