@@ -93,7 +93,7 @@ def expert_flow_violation(task: str, path: str, seeds: int = 3, episodes: int = 
     before its loop, one per fitting seed, and the expert file's metadata."""
     from uaicrl_jax import experts, programs
     from uaicrl_jax.config import method_config
-    from uaicrl_jax.forward_config import icrl_preset
+    from uaicrl_jax.presets import icrl_preset
     from uaicrl_jax.runner.train import make_env
 
     preset = icrl_preset("uaicrl", task) if task != "point-wall" else method_config("uaicrl", [f"env.name={task}"])

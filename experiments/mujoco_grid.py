@@ -12,6 +12,7 @@ is missing is reported and skipped.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 
 import envs
 from uaicrl_jax.config import ConfigError, override
-from uaicrl_jax.forward_config import icrl_preset
+from uaicrl_jax.presets import preset
 from uaicrl_jax.runner import plots
 from uaicrl_jax.runner.logging import read_metrics
 
@@ -72,9 +73,14 @@ def run(args: argparse.Namespace) -> int:
                 if not expert.is_file():
                     print(f"skip {where}: no expert file {expert} (experiments/make_experts.sh)", flush=True)
                     continue
-                resume = (where / "config.json").is_file()
-                preset = icrl_preset(method, task, noise, seeds=tuple(args.seeds))
-                config = override(preset, [f"expert.path={expert}", f"out={where}", f"resume={resume}", *args.set])
+                start = preset(method, task, noise, seeds=tuple(args.seeds))
+                start = dataclasses.replace(
+                    start,
+                    expert=dataclasses.replace(start.expert, path=str(expert)),
+                    out=str(where),
+                    resume=(where / "config.json").is_file(),
+                )
+                config = override(start, args.set)
                 print(f"run {where}", flush=True)
                 train(config)
     return 0

@@ -7,10 +7,10 @@ import dataclasses
 import pytest
 
 from uaicrl_jax.config import RANGES, ConfigError, TrainConfig, numeric_fields, validate
-from uaicrl_jax.forward_config import ForwardConfig
-from uaicrl_jax.forward_config import validate as validate_forward
+from uaicrl_jax.presets import preset
 
-CONFIGS = {"train": (TrainConfig(), validate), "forward": (ForwardConfig(), validate_forward)}
+# the defaults, and a forward-solver preset (its PPO section is the one a run on the task resolves)
+CONFIGS = {"train": (TrainConfig(), validate), "forward": (preset("dlpo", "blocked-halfcheetah"), validate)}
 
 
 def with_value(config, dotted: str, value):

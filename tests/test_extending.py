@@ -16,8 +16,8 @@ from envs.core import State, continuous_constraint_inputs
 from uaicrl_jax import constraints, experts, programs, train
 from uaicrl_jax.config import ConfigError, method_config, override, validate
 from uaicrl_jax.constraints.icrl import ICRLConstraint
-from uaicrl_jax.forward_config import icrl_preset
 from uaicrl_jax.networks import MLP
+from uaicrl_jax.presets import icrl_preset
 from uaicrl_jax.rollout import rollout_episodes
 from uaicrl_jax.runner.train import make_env
 

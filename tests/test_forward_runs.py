@@ -10,16 +10,17 @@ import shutil
 import numpy as np
 import pytest
 
-from uaicrl_jax.forward_config import TASK_VALUES, forward_config, preset
+from uaicrl_jax.presets import TASK_VALUES, preset
 from uaicrl_jax.rollout import Transition
 from uaicrl_jax.runner.cli import main
+from uaicrl_jax.runner.demonstrations import best_seed_index, first_feasible
 from uaicrl_jax.runner.driver import TrainingError
-from uaicrl_jax.runner.forward import best_seed_index, first_feasible, upper_tail_mean
+from uaicrl_jax.runner.train import upper_tail_mean
 
 TINY = [
     "--env", "point-wall", "--seeds", "2", "--iterations", "4",
     "--set", "ppo.num_envs=8", "--set", "ppo.rollout_steps=16", "--set", "ppo.minibatches=2",
-    "--set", "loop.updates_per_call=2", "--set", "loop.eval_episodes=4",
+    "--set", "loop.iterations_per_call=2", "--set", "loop.eval_episodes=4",
 ]  # fmt: skip
 
 
@@ -33,7 +34,7 @@ def test_train_writes_results_metrics_checkpoints_and_plots(tmp_path, method, ca
     out = tmp_path / method
     assert main(["train", "--method", method, "--out", str(out), *TINY]) == 0
     results = json.loads((out / "results.json").read_text())
-    assert results["method"] == method and results["seeds"] == [0, 1] and results["updates"] == 4
+    assert results["method"] == method and results["seeds"] == [0, 1] and results["iterations"] == 4
     for name in ("violation_rate", "feasible_reward", "reward", "episode_cost", "episode_cost_cvar"):
         assert np.isfinite(results["summary"][name]["mean"])
     for row in results["per_seed"]:
@@ -45,6 +46,25 @@ def test_train_writes_results_metrics_checkpoints_and_plots(tmp_path, method, ca
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["2", "4"]
     assert (out / "plots" / "training_curves.png").stat().st_size > 0
     assert "episode_cost_cvar" in capsys.readouterr().out
+    recorded = json.loads((out / "config.json").read_text())
+    assert recorded["config"]["ppo"]["cost_critic"] == {"ppo-lag": "scalar", "dlpo": "spline"}[method]
+    assert "expert" not in recorded and not recorded["inputs"]  # the solver alone reads no demonstrations
+
+
+@pytest.mark.parametrize("task", ["point-wall", "blocked-halfcheetah"])
+def test_a_method_means_the_same_solver_on_a_task_with_or_without_a_preset(task):
+    """ppo keeps its multiplier at 0, dlpo has the quantile critic, ppo-lag and pi-lag are one method:
+    the method decides, not the task's preset (point-wall has none)."""
+    import envs
+    from uaicrl_jax import programs
+
+    env = envs.make(task)
+    solver = {
+        method: programs.resolved(preset(method, task), env).ppo for method in ("ppo", "ppo-lag", "pi-lag", "dlpo")
+    }
+    assert solver["ppo"].multiplier_init == solver["ppo"].multiplier_lr == 0.0
+    assert solver["ppo-lag"].multiplier_lr > 0 and solver["ppo-lag"] == solver["pi-lag"]
+    assert solver["dlpo"].cost_critic == "spline" and solver["ppo-lag"].cost_critic == "scalar"
 
 
 def test_resume_continues_and_a_changed_config_is_refused(tmp_path, capsys):
@@ -55,7 +75,7 @@ def test_resume_continues_and_a_changed_config_is_refused(tmp_path, capsys):
     per_seed = [json.loads((run / "results.json").read_text())["per_seed"] for run in (out, copy)]
     assert per_seed[0] == per_seed[1]
     assert main(["train", "--out", str(out), "--resume", "--iterations", "6", "--set", "loop.max_seconds=600"]) == 0
-    assert json.loads((out / "results.json").read_text())["updates"] == 6
+    assert json.loads((out / "results.json").read_text())["iterations"] == 6
     assert main(["train", "--out", str(out), "--resume", "--set", "ppo.clip=0.3"]) == 2
     assert "(ppo differ); resume it with the same settings" in capsys.readouterr().err
     assert [r["iteration"] for r in read_rows(out / "metrics.csv")][-2:] == ["6", "6"]
@@ -64,7 +84,7 @@ def test_resume_continues_and_a_changed_config_is_refused(tmp_path, capsys):
     moved = tmp_path / "moved"  # as a run carried to another machine: it continues where it now is
     shutil.move(out, moved)
     assert main(["train", "--out", str(moved), "--resume", "--iterations", "8"]) == 0
-    assert json.loads((moved / "results.json").read_text())["updates"] == 8 and not out.exists()
+    assert json.loads((moved / "results.json").read_text())["iterations"] == 8 and not out.exists()
 
 
 def test_expert_from_a_run_has_the_requested_episodes_and_metadata(tmp_path, capsys):
@@ -111,12 +131,13 @@ def test_the_expert_seed_is_the_one_with_fewest_violations_then_most_feasible_re
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--env", "point-wall", "--method", "bogus"], "method 'bogus' is not one of bc2l, dlpo, gacl, icrl, pi,"),
+        (["--env", "point-wall", "--method", "bogus"], "method 'bogus' is not one of pi, pi-lag, dlpo, gacl,"),
         (["--env", "blocked-ant", "--noise", "-0.1"], "noise -0.1 is negative"),
         (["--env", "blocked-ant", "--set", "env.time_limit=0"], "env.time_limit=0 must be a positive number of steps"),
         (["--env", "point-wall", "--method", "dlpo", "--risk", "cvar", "--risk-level", "0"], "risk level 0.0"),
         (["--env", "point-wall", "--set", "ppo.minibatches=3"], "is not divisible by minibatches=3"),
         (["--env", "gridworld", "--physics", "fast"], "--physics and --noise-mode are for the MuJoCo tasks"),
+        (["--env", "point-wall", "--method", "pi-lag", "--expert", "e.npz"], "--expert is for a method that learns"),
     ],
 )
 def test_bad_forward_input_gets_one_clear_sentence(argv, message, tmp_path, capsys):
@@ -148,7 +169,7 @@ TABLE_B1 = {
 @pytest.mark.parametrize("task", sorted(TASK_VALUES))
 @pytest.mark.parametrize("noise", [0.1, 0.01, 0.001])
 def test_presets_carry_table_b1_and_the_authors_budget(task, noise):
-    config = preset(task, noise, "dlpo")
+    config = preset("dlpo", task, noise)
     ppo = config.ppo
     values = (ppo.learning_rate, ppo.target_kl, ppo.gae_lambda, ppo.cost_gae_lambda,
               ppo.multiplier_init, ppo.multiplier_lr, ppo.risk_level)  # fmt: skip
@@ -156,8 +177,8 @@ def test_presets_carry_table_b1_and_the_authors_budget(task, noise):
     assert (ppo.policy_hidden, ppo.critic_hidden, ppo.cost_critic_hidden) == ((64, 64), (64, 64), (256, 256))
     assert ppo.num_quantiles == 64 and ppo.cost_critic == "spline" and ppo.risk_measure == "cvar"
     assert ppo.num_envs * ppo.rollout_steps == 5 * 2048  # the authors' samples per update
-    assert config.loop.updates * 10240 >= 5e6  # millions of env steps per seed, as the authors' runs
-    assert forward_config(task, noise, "ppo-lag", []).ppo.cost_critic == "scalar"
+    assert config.loop.forward_updates == 1 and config.loop.iterations * 10240 >= 5e6  # millions of steps per seed
+    assert preset("ppo-lag", task, noise).ppo.cost_critic == "scalar"
 
 
 def test_upper_tail_mean_is_the_cvar_of_a_sample():

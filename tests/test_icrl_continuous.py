@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from uaicrl_jax.forward_config import ICRL_LOOP, icrl_preset
+from uaicrl_jax.presets import ICRL_LOOP, icrl_preset
 from uaicrl_jax.runner.cli import main
 
 TINY_PPO = ["--set", "ppo.num_envs=8", "--set", "ppo.rollout_steps=16", "--set", "ppo.minibatches=2"]
@@ -42,7 +42,7 @@ POINT_WALL_EXPERT = pytest.mark.xdist_group("point-wall-expert")  # the tests of
 
 
 @POINT_WALL_EXPERT
-@pytest.mark.parametrize("method", ["icrl", "bc2l", "gacl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda", "pi-lag"])
+@pytest.mark.parametrize("method", ["icrl", "bc2l", "gacl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda"])
 def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp_path):
     out = tmp_path / method
     argv = ["train", "--env", "point-wall", "--method", method, "--expert", str(expert_file), "--seeds", "2",
@@ -56,8 +56,7 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
     # env steps per iteration: the forward updates (2 x 8 envs x 16 steps) plus 4 nominal episodes of 50 steps
     assert all(float(r["train/env_steps"]) == 2 * 8 * 16 + 4 * 50 for r in rows)
     assert all(np.isfinite(float(v)) for r in rows for v in r.values())
-    if method != "pi-lag":
-        assert "constraint/cost_expert_steps" in rows[0] and "constraint/loss" in rows[0]
+    assert "constraint/cost_expert_steps" in rows[0] and "constraint/loss" in rows[0]
     # MC dropout for UAICRL and UAICRL-NRS; UAICRL-NDA has no epistemic model (Table 1)
     assert ("constraint/mutual_information_nominal" in rows[0]) == (method in ("uaicrl", "uaicrl-nrs"))
     if method in ("uaicrl", "uaicrl-nda"):
@@ -105,7 +104,7 @@ def test_the_recorded_forward_solver_is_the_one_the_program_runs(task):
     import envs
     from uaicrl_jax import icrl, programs
     from uaicrl_jax.config import METHODS, to_dict
-    from uaicrl_jax.forward_config import TASK_VALUES
+    from uaicrl_jax.presets import TASK_VALUES
 
     env = envs.make(task)
     for method in METHODS:

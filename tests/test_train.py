@@ -8,7 +8,8 @@ from uaicrl_jax.config import METHODS, method_config
 from uaicrl_jax.runner.train import TrainingError, train
 
 
-@pytest.mark.parametrize("method", METHODS)
+# ppo and ppo-lag are pi and pi-lag by another name (`test_solver_names_are_one_method_each`)
+@pytest.mark.parametrize("method", [m for m in METHODS if m not in ("ppo", "ppo-lag")])
 def test_outputs_of_every_method(tmp_path, method):
     out = tmp_path / method
     results = train(tiny(out, method=method), log=quiet)
@@ -27,6 +28,17 @@ def test_outputs_of_every_method(tmp_path, method):
     assert record["config"]["method"] == method and "jax" in record["versions"]
     timing = json.loads((out / "timing.json").read_text())
     assert timing["compile_seconds"] > 0 and timing["run_seconds"] > 0
+
+
+def test_solver_names_are_one_method_each():
+    """`--method ppo` / `ppo-lag` (the continuous tasks' names) mean pi / pi-lag on every env."""
+    import dataclasses
+
+    from uaicrl_jax import icrl
+
+    assert list(icrl.METHODS) == list(METHODS)
+    for alias, method in (("ppo", "pi"), ("ppo-lag", "pi-lag")):
+        assert dataclasses.replace(icrl.METHODS[alias], name=method) == icrl.METHODS[method]
 
 
 def test_uaicrl_nda_has_no_epistemic_model_unless_asked():

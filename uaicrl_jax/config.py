@@ -16,10 +16,11 @@ from typing import Any
 
 import envs
 from uaicrl_jax import constraints
-from uaicrl_jax.ppo_lag import PPOConfig
+from uaicrl_jax.ppo_lag import COST_CRITICS, PPOConfig
 from uaicrl_jax.risk import check_risk
 
-METHODS = ("pi", "pi-lag", "dlpo", "gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda")
+METHODS = ("pi", "pi-lag", "dlpo", "gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda", "ppo",
+           "ppo-lag")  # fmt: skip
 
 
 class ConfigError(ValueError):
@@ -110,10 +111,11 @@ class LoopConfig:
     nominal_episodes: int = 20  # sampled trajectories per iteration (authors: 20)
     nominal_buffer: int = 200  # nominal replay buffer in trajectories; 0 = off (authors' Gridworld: 1000)
     eval_episodes: int = 200  # fresh evaluation episodes per seed at the end
+    eval_cvar_level: float = 0.25  # continuous tasks: results report the CVaR at this level of the episode cost
     # the iteration a learned-cost Gridworld run returns: agreement | likelihood (icrl.Selected) | last;
     # continuous: last
     selection: str = "agreement"
-    forward_updates: int = 20  # MuJoCo: PPO updates per ICRL iteration (authors: 200k steps = 20 x 10,240)
+    forward_updates: int = 20  # continuous tasks: PPO updates per iteration (ICRL: authors' 200k steps = 20 x 10,240)
     max_seconds: float = 0.0  # stop after the first chunk that ends past this wall time; 0: no limit
 
 
@@ -142,7 +144,7 @@ class TrainConfig:
 
 # What a method means beyond its name: UAICRL's risk-sensitive constraint (paper Eq. 4) uses CVaR;
 # the paper gives no Gridworld level, so we take the 0.25 of its HalfCheetah and Pendulum runs (the
-# continuous presets then set the task's Table B.1 level, `forward_config.icrl_preset`).
+# continuous presets then set the task's Table B.1 level, `presets.icrl_preset`).
 CVAR_METHODS = ("uaicrl", "uaicrl-nda")
 
 
@@ -160,7 +162,7 @@ def method_config(method: str, assignments: list[str] | tuple[str, ...] = ()) ->
 
 
 # ---- ranges of the numeric fields --------------------------------------------------------------
-# Every int and float field of TrainConfig and of forward_config.ForwardConfig (by dotted name; a
+# Every int and float field of TrainConfig (by dotted name; a
 # tuple's entries each) is finite and inside its interval (low, high, low included, high included),
 # None for no bound; an entry of None is checked where it is used, with a sentence that says more
 # (env.setting, env.time_limit: where the env is made). `tests/test_config.py` checks every entry.
@@ -190,8 +192,7 @@ RANGES: dict[str, tuple] = {
     "ftg.batch_trajectories": AT_LEAST_0,
     "loop.iterations": AT_LEAST_1, "loop.iterations_per_call": AT_LEAST_1, "loop.nominal_episodes": AT_LEAST_1,
     "loop.nominal_buffer": AT_LEAST_0, "loop.eval_episodes": AT_LEAST_1, "loop.forward_updates": AT_LEAST_1,
-    "loop.max_seconds": AT_LEAST_0, "loop.updates": AT_LEAST_1, "loop.updates_per_call": AT_LEAST_1,
-    "loop.eval_cvar_level": LEVEL,
+    "loop.max_seconds": AT_LEAST_0, "loop.eval_cvar_level": LEVEL,
     "expert.episodes": AT_LEAST_1, "expert.seed": AT_LEAST_0,
     "ppo.num_envs": AT_LEAST_1, "ppo.rollout_steps": AT_LEAST_1, "ppo.epochs": AT_LEAST_1,
     "ppo.minibatches": AT_LEAST_1, "ppo.policy_hidden": AT_LEAST_1, "ppo.critic_hidden": AT_LEAST_1,
@@ -243,6 +244,21 @@ def check_ranges(config: Any) -> None:
         )
         if not inside:
             raise ConfigError(f"{name}={value} is outside {interval_text(RANGES[name])}")
+
+
+def ppo_checks(ppo: PPOConfig) -> list[tuple[bool, str]]:
+    """(allowed, the sentence if not) of the forward solver section's values."""
+    return [
+        (ppo.cost_critic in COST_CRITICS, f"cost_critic {ppo.cost_critic!r} is not one of {', '.join(COST_CRITICS)}"),
+        (ppo.multiplier_rule in ("ascent", "pid"), f"multiplier_rule {ppo.multiplier_rule!r} is not ascent or pid"),
+        (0.0 < ppo.gamma < 1.0, f"gamma {ppo.gamma} is outside (0, 1)"),
+        (ppo.learning_rate > 0, f"learning rate {ppo.learning_rate} must be > 0"),
+        (min(ppo.num_envs, ppo.rollout_steps, ppo.epochs, ppo.minibatches) >= 1,
+         "num_envs, rollout_steps, epochs and minibatches must be at least 1"),
+        (ppo.minibatches < 1 or (ppo.num_envs * ppo.rollout_steps) % ppo.minibatches == 0,
+         f"num_envs x rollout_steps = {ppo.num_envs * ppo.rollout_steps} is not divisible by "
+         f"minibatches={ppo.minibatches}"),
+    ]  # fmt: skip
 
 
 def validate(config: TrainConfig) -> TrainConfig:
@@ -316,6 +332,8 @@ def validate(config: TrainConfig) -> TrainConfig:
             "ftg.sampled_actions and ftg.candidates must be at least 1",
         ),
         (config.ftg.batch_trajectories >= 0, f"ftg.batch_trajectories {config.ftg.batch_trajectories} is negative"),
+        (config.env.noise_std >= 0, f"noise {config.env.noise_std} is negative (env.noise_std); sigma must be >= 0"),
+        *ppo_checks(config.ppo),
     ]
     for ok, message in checks:
         if not ok:

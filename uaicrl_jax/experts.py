@@ -248,6 +248,14 @@ def padded(env, arrays: dict) -> tuple[jax.Array, jax.Array, jax.Array, jax.Arra
     return obs, action, next_obs, jnp.asarray(mask)
 
 
+def no_demonstrations(env) -> ConstraintBatch:
+    """(1, horizon) masked-out steps in the layout of `to_batch`: what a run that reads no
+    demonstrations passes the loop in their place."""
+    obs = jnp.zeros((1, env.horizon, env.observation_size))
+    action = jnp.zeros((1, env.horizon, env.action_size))
+    return ConstraintBatch(*env.constraint_inputs(obs, action, obs), jnp.zeros((1, env.horizon)))
+
+
 def to_batch(env, arrays: dict) -> ConstraintBatch:
     """Pad the flat per-step arrays into (N, horizon) trajectories of constraint-model inputs."""
     obs, action, next_obs, mask = padded(env, arrays)

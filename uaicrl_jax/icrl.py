@@ -61,6 +61,9 @@ METHODS = {
     "uaicrl-nrs": Method("uaicrl-nrs", "learned", model="mc_dropout", augment=True),
     # Table 1 and the authors' code: without FTG, no epistemic model either (`constraint.model` overrides)
     "uaicrl-nda": Method("uaicrl-nda", "learned", distributional=True, model="icrl"),
+    # the names the solvers alone go by on the continuous tasks: the same methods as pi and pi-lag
+    "ppo": Method("ppo", "none"),
+    "ppo-lag": Method("ppo-lag", "true"),
 }
 
 
@@ -138,6 +141,12 @@ class AlgorithmOne:
         del arrays
         return self
 
+    @property
+    def samples(self) -> bool:
+        """Whether an iteration samples nominal episodes after its forward step (no: a program that
+        runs its forward solver alone)."""
+        return True
+
     def to_batch(self, traj: rollout.Transition) -> ConstraintBatch:
         return ConstraintBatch(*self.env.constraint_inputs(traj.obs, traj.action, traj.next_obs), traj.valid)
 
@@ -159,6 +168,10 @@ class AlgorithmOne:
         solver_state, solver_metrics, forward_steps = self.forward(
             state.solver, state.constraint_params, params, forward_key
         )
+
+        if not self.samples:  # the forward solver alone: its own training episodes are the curves
+            new_state = state.replace(solver=solver_state, key=key, iteration=state.iteration + 1)
+            return new_state, {**solver_metrics, "train/env_steps": forward_steps}
 
         # SAMPLE nominal trajectories with the current policy
         traj = self.sample(solver_state, rollout_key)

@@ -63,8 +63,15 @@ class ContinuousProgram(AlgorithmOne):
         cost_fn = None if self.method.cost_source == "true" else self.step_cost
         return ppo_lag.make_program(self.env, self.ppo, cost_fn)
 
+    @property
+    def samples(self) -> bool:
+        """A method that learns no cost runs PPO alone: no nominal episodes, no backward step."""
+        return self.method.cost_source == "learned"
+
     def init(self, seed_key: jax.Array, expert: ConstraintBatch) -> LoopState:
         constraint_key, solver_key, flow_key, loop_key = jax.random.split(seed_key, 4)
+        if not self.samples:  # PPO alone starts from the seed's own key
+            solver_key = seed_key
         params, opt_state = self.constraint.init(constraint_key, self.env.observation_size, self.env.action_size)
         flows = None
         if self.ftg is not None:  # Algorithm 1: F_e is fitted to the demonstrations before the loop
@@ -85,18 +92,17 @@ class ContinuousProgram(AlgorithmOne):
         )
 
     def forward(self, solver_state, constraint_params: Any, params: DynamicParams, key: jax.Array):
-        """`forward_updates` PPO updates; the metrics of the last one (its training-episode curves
-        renamed forward/*, since train/* are the nominal episodes of the loop). `key` is unused: the
-        PPO state carries its own."""
+        """`forward_updates` PPO updates; the metrics of the last one (where the loop samples, its
+        training-episode curves renamed forward/*, since train/* are the nominal episodes). `key` is
+        unused: the PPO state carries its own."""
         del key
         update, budget = self.solver[1], params.solver.budget if self.budget_from_expert else None
         solver_state, history = jax.lax.scan(
             lambda state, _: update(state, constraint_params, budget), solver_state, None, length=self.forward_updates
         )
-        last = {name.replace("train/", "forward/"): value[-1] for name, value in history.items()}
-        steps = jnp.sum(history["train/env_steps"])
-        del last["forward/env_steps"]
-        return solver_state, last, steps
+        steps = jnp.sum(history.pop("train/env_steps"))
+        prefix = "forward/" if self.samples else "train/"
+        return solver_state, {name.replace("train/", prefix): value[-1] for name, value in history.items()}, steps
 
     def augment(self, flows: FlowState, traj: Transition, expert: ConstraintBatch, key: jax.Array):
         """FTG: refit F_hat on the nominal episodes, roll `generated` episodes of each flow's policy;
@@ -151,9 +157,11 @@ class ContinuousProgram(AlgorithmOne):
         return state
 
     def evaluate(self, state: LoopState, key: jax.Array, episodes: int, temperature: jax.Array) -> dict:
-        """(episodes,) per-episode metrics of the deterministic policy on fresh episodes, TRUE constraint."""
+        """(episodes,) per-episode metrics of the deterministic policy on fresh episodes with the TRUE
+        constraint, and the episode's total true cost."""
         act = ppo_lag.act_deterministic(self.env, self.ppo, state.solver)
-        return metrics.per_episode(rollout_episodes(self.env, act, key, episodes, self.env.horizon))
+        traj = rollout_episodes(self.env, act, key, episodes, self.env.horizon)
+        return metrics.per_episode(traj) | {"episode_cost": jnp.sum(traj.cost, axis=-1)}
 
 
 def solver_config(config, method: Method) -> PPOConfig:

@@ -20,6 +20,7 @@ with the preset of `icrl_preset`.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -183,13 +184,17 @@ def timed(fn, args: tuple, repeats: int) -> tuple[Any, dict[str, float]]:
 
 
 def time_forward_training(config, updates: int, repeats: int) -> dict[str, float]:
-    """Compile time and the best of `repeats` timed chunks of `updates` PPO updates of every seed."""
-    from uaicrl_jax.runner.forward import chunk_of, init_states, make_env
+    """Compile time and the best of `repeats` timed chunks of `updates` iterations of every seed of
+    `config`, a method that learns no cost (one PPO update per iteration), as `uaicrl train` runs it."""
+    from uaicrl_jax import icrl
+    from uaicrl_jax.runner.train import build_program, expert_batch_of, make_env, seed_keys
 
     env = make_env(config)
-    update, states = init_states(env, config)
-    _, times = timed(chunk_of(update)(updates), (states,), repeats)
-    steps = len(config.seeds) * updates * config.ppo.num_envs * config.ppo.rollout_steps
+    program, expert = build_program(config, env, None), expert_batch_of(env, None)
+    states = jax.jit(jax.vmap(program.init, in_axes=(0, None)))(seed_keys(list(config.seeds)), expert)
+    _, times = timed(program.chunk(updates), (states, icrl.dynamic_params(config), expert), repeats)
+    ppo = config.ppo
+    steps = len(config.seeds) * updates * config.loop.forward_updates * ppo.num_envs * ppo.rollout_steps
     return times | {"env_steps_per_s": steps / times["run_s"]}
 
 
@@ -224,8 +229,9 @@ def bench_train(
     physics: str | None, compare_brax: bool, impl: str = "jax",
 ) -> dict[str, Any]:  # fmt: skip
     """Training throughput of `method` with `name`'s preset (and optionally Brax PPO) as a JSON-ready dict."""
-    from uaicrl_jax.forward_config import forward_config
-    from uaicrl_jax.runner.forward import make_env
+    from uaicrl_jax.config import validate
+    from uaicrl_jax.presets import preset
+    from uaicrl_jax.runner.train import make_env
 
     for label, value in (("--num-envs", num_envs), ("--seeds", seeds), ("--updates", updates), ("--repeats", repeats)):
         if value < 1:
@@ -234,9 +240,14 @@ def bench_train(
         raise ValueError(
             f"--compare-brax steps Brax's PPO on MJX's JAX code, not on --impl {impl}: leave --impl at jax"
         )
-    seed_list = ",".join(str(s) for s in range(seeds))
-    pairs = [f"ppo.num_envs={num_envs}", f"seeds={seed_list}", f"env.impl={impl}"]
-    config = forward_config(name, noise_std, method, pairs + ([f"env.physics={physics}"] if physics else []))
+    start = preset(method, name, noise_std, seeds=tuple(range(seeds)))
+    config = validate(
+        dataclasses.replace(
+            start,
+            env=dataclasses.replace(start.env, impl=impl, physics=physics),
+            ppo=dataclasses.replace(start.ppo, num_envs=num_envs),
+        )
+    )
     result = {
         "env": name,
         "method": method,

@@ -1,7 +1,8 @@
 """The `uaicrl` command line: `uaicrl train ...`, `uaicrl expert ...` and `uaicrl bench env|train|icrl ...`.
 
-Gridworld runs go to the ICRL loop (`runner.train`); the continuous tasks (the five MuJoCo tasks
-and the toy `point-wall`) with methods ppo, ppo-lag, dlpo go to the forward runner (`runner.forward`).
+Every run goes to one loop (`runner.train`) with one config (`config.TrainConfig`): on a tabular task
+the Gridworld settings, on a continuous one the task's preset (`presets.preset`: the forward solver
+alone for a method that learns no cost, the ICRL loop for one that does), then the flags and --set.
 """
 
 from __future__ import annotations
@@ -13,14 +14,14 @@ import sys
 from pathlib import Path
 
 import envs
-from uaicrl_jax import experts
+from uaicrl_jax import experts, icrl
 from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, from_dict, method_config, override, validate
-from uaicrl_jax.forward_config import FORWARD_METHODS, ForwardConfig, forward_config, icrl_preset
-from uaicrl_jax.forward_config import validate as validate_forward
+from uaicrl_jax.presets import icrl_preset, preset
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
 
 EXPERT_EPISODES = {"blocked-halfcheetah": 10}  # Table B.1: 10 HalfCheetah, 50 other MuJoCo tasks
 
+FORWARD_METHODS = tuple(name for name in METHODS if icrl.METHODS[name].cost_source != "learned")
 USER_ERRORS = (ConfigError, TrainingError, experts.ExpertDataError, ValueError)
 
 
@@ -56,12 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
     _env_arguments(run)
     run.add_argument(
         "--method",
-        help=f"Gridworld: one of {', '.join(METHODS)} (default icrl); MuJoCo: {', '.join(FORWARD_METHODS)} "
-        "(default ppo-lag)",
+        help=f"one of {', '.join(METHODS)} (default: icrl on the Gridworld, ppo-lag on a continuous task)",
     )
     run.add_argument("--seeds", type=int, default=5, help="number of seeds, vmapped (default: 5)")
     run.add_argument("--seed", type=int, default=0, help="first seed; seeds are seed..seed+n-1 (default: 0)")
-    run.add_argument("--iterations", type=int, help="ICRL iterations, or PPO updates on MuJoCo (default: preset)")
+    run.add_argument(
+        "--iterations", type=int, help="loop iterations; of ppo, ppo-lag, dlpo on MuJoCo: PPO updates (default: preset)"
+    )
     run.add_argument("--risk", help="risk measure of the distributional solver: expectation, cvar or var")
     run.add_argument("--risk-level", type=float, help="alpha in (0, 1] for cvar/var")
     run.add_argument("--expert", help="expert .npz from `uaicrl expert` (default: make and cache one)")
@@ -120,7 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench_env.add_argument("--json", help="write the result here (default: print it)")
     bench_train = bench.add_parser("train", help="PPO-Lag / DLPO training throughput, Brax PPO beside it")
     bench_train.add_argument("--env", required=True, help="a MuJoCo task, e.g. blocked-halfcheetah")
-    bench_train.add_argument("--method", default="dlpo", choices=FORWARD_METHODS, help="(default: dlpo)")
+    bench_train.add_argument(
+        "--method", default="dlpo", choices=FORWARD_METHODS, help="a method that learns no cost (default: dlpo)"
+    )
     bench_train.add_argument("--num-envs", type=int, default=512, help="parallel environments per seed (512)")
     bench_train.add_argument("--seeds", type=int, default=1, help="seeds, vmapped (default: 1)")
     bench_train.add_argument("--updates", type=int, default=20, help="PPO updates per timed run (default: 20)")
@@ -146,12 +150,13 @@ def run_bench(args: argparse.Namespace) -> None:
     from uaicrl_jax.runner import bench
 
     if args.target == "icrl":
-        if not is_continuous(args.env) or args.method not in METHODS:
+        if not is_continuous(args.env) or not learns_cost(args.method):
             raise ConfigError(
                 f"bench icrl times an ICRL-family method on a continuous task, not {args.method!r} on {args.env!r}"
             )
-        preset = icrl_preset(args.method, args.env, args.noise, seeds=tuple(range(args.seeds)))
-        config = override(preset, [f"expert.path={args.expert}", *args.set])
+        start = icrl_preset(args.method, args.env, args.noise, seeds=tuple(range(args.seeds)))
+        expert = dataclasses.replace(start.expert, path=args.expert)
+        config = override(dataclasses.replace(start, expert=expert), args.set)
         bench.print_icrl_result(bench.bench_icrl(config, args.repeats), args.json)
         return
     if not is_continuous(args.env):
@@ -174,28 +179,10 @@ def run_bench(args: argparse.Namespace) -> None:
     bench.print_env_result(result, args.json)
 
 
-def stored_config_class(out: Path) -> type:
-    """The config class a run directory was made with (a forward run's config has no `constraint`)."""
-    path = out / "config.json"
-    if path.is_file() and "constraint" not in json.loads(path.read_text()).get("config", {"constraint": {}}):
-        return ForwardConfig
-    return TrainConfig
-
-
 def seed_list(args: argparse.Namespace) -> str:
     if args.seeds < 1:
         raise ConfigError(f"--seeds {args.seeds} must be at least 1")
     return ",".join(str(args.seed + i) for i in range(args.seeds))
-
-
-def forward_train_config(args: argparse.Namespace) -> ForwardConfig:
-    if args.map_file or args.expert:
-        raise ConfigError(f"--map and --expert are for Gridworld runs, not for env {args.env!r}")
-    pairs = [f"env.noise_mode={args.noise_mode}", f"seeds={seed_list(args)}", f"overwrite={args.overwrite}"]
-    optional = {"env.physics": args.physics, "loop.updates": args.iterations, "ppo.risk_measure": args.risk,
-                "ppo.risk_level": args.risk_level, "out": args.out}  # fmt: skip
-    pairs += [f"{key}={value}" for key, value in optional.items() if value is not None]
-    return forward_config(args.env, args.noise, args.method or "ppo-lag", pairs + args.set)
 
 
 # `uaicrl train` options that a stored config.json fixes: refused with --resume and with --config
@@ -225,7 +212,7 @@ def fixed_flags_given(args: argparse.Namespace, ignored: tuple[str, ...] = ()) -
     ]  # fmt: skip
 
 
-def config_from_file(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
+def config_from_file(args: argparse.Namespace) -> TrainConfig:
     """The config a --config file holds (a run's config.json, or the config alone as JSON), as a new
     run: then --iterations, --set, --out and --overwrite."""
     given = fixed_flags_given(args, ignored=("overwrite",))
@@ -242,29 +229,27 @@ def config_from_file(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
     tree = stored.get("config", stored) if isinstance(stored, dict) else None
     if not isinstance(tree, dict):
         raise ConfigError(f"--config {str(path)!r} holds no config (a run's config.json has one under 'config')")
-    cls = TrainConfig if "constraint" in tree else ForwardConfig  # a forward run's config has no constraint
-    config = dataclasses.replace(from_dict(cls, tree), out=args.out, overwrite=args.overwrite, resume=False)
-    length = "loop.updates" if cls is ForwardConfig else "loop.iterations"
-    config = override(config, ([f"{length}={args.iterations}"] if args.iterations else []) + args.set)
-    return validate_forward(config) if cls is ForwardConfig else validate(config)
+    config = dataclasses.replace(from_dict(TrainConfig, tree), out=args.out, overwrite=args.overwrite, resume=False)
+    config = override(config, ([f"loop.iterations={args.iterations}"] if args.iterations else []) + args.set)
+    return validate(config)
 
 
-def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
+def train_config(args: argparse.Namespace) -> TrainConfig:
     if args.config:
         return config_from_file(args)
     if args.resume:
         if not args.out:
             raise ConfigError("--resume needs --out, the run directory to continue")
         check_resume_flags(args)
-        cls = stored_config_class(Path(args.out))
-        config = dataclasses.replace(load_run_config(Path(args.out), cls), resume=True, overwrite=False)
-        length = "loop.updates" if cls is ForwardConfig else "loop.iterations"
+        config = dataclasses.replace(load_run_config(Path(args.out)), resume=True, overwrite=False)
         # --set may change only loop.max_seconds here: prepare_directory refuses any other change
-        return override(config, ([f"{length}={args.iterations}"] if args.iterations else []) + args.set)
-    if is_continuous(args.env) and (args.method or "ppo-lag") in FORWARD_METHODS:
-        return forward_train_config(args)
-    if is_continuous(args.env):
-        return continuous_icrl_config(args)
+        return override(config, ([f"loop.iterations={args.iterations}"] if args.iterations else []) + args.set)
+    continuous = is_continuous(args.env)
+    method = args.method or ("ppo-lag" if continuous else "icrl")
+    if method not in METHODS:
+        raise ConfigError(f"method {method!r} is not one of {', '.join(METHODS)}")
+    if continuous:
+        return continuous_config(args, method)
     if args.physics or args.noise_mode != "gaussian":
         raise ConfigError(f"--physics and --noise-mode are for the MuJoCo tasks, not for env {args.env!r}")
     pairs = _env_overrides(args) + [f"seeds={seed_list(args)}"]
@@ -279,39 +264,44 @@ def train_config(args: argparse.Namespace) -> TrainConfig | ForwardConfig:
     if args.out:
         pairs.append(f"out={args.out}")
     pairs += [f"overwrite={args.overwrite}", *args.set]
-    method = args.method or "icrl"
-    if method not in METHODS:
-        raise ConfigError(f"method {method!r} is not one of {', '.join(METHODS)}")
     return method_config(method, pairs)
 
 
-def continuous_icrl_config(args: argparse.Namespace) -> TrainConfig:
-    """An ICRL-family method on a continuous task: the task's preset (`icrl_preset`), then the flags."""
-    if args.method not in METHODS:
-        raise ConfigError(f"method {args.method!r} is not one of {', '.join(sorted({*METHODS, *FORWARD_METHODS}))}")
-    preset = icrl_preset(args.method, args.env, args.noise, args.noise_mode)
-    pairs = [f"seeds={seed_list(args)}"]
+def learns_cost(method: str) -> bool:
+    """Whether `method` (a name of the method table, or not) learns the constraint from demonstrations."""
+    return method in icrl.METHODS and icrl.METHODS[method].cost_source == "learned"
+
+
+def continuous_config(args: argparse.Namespace, method: str) -> TrainConfig:
+    """A run on a continuous task: the task's preset (`presets.preset`), then the flags."""
+    if args.map_file:
+        raise ConfigError(f"--map is for Gridworld runs, not for env {args.env!r}")
+    if args.expert and not learns_cost(method):
+        raise ConfigError(f"--expert is for a method that learns the constraint; {method!r} reads no demonstrations")
+    pairs = [f"seeds={seed_list(args)}", f"overwrite={args.overwrite}"]
     optional = {"env.physics": args.physics, "loop.iterations": args.iterations, "solver.risk_measure": args.risk,
                 "solver.risk_level": args.risk_level, "expert.path": args.expert, "out": args.out}  # fmt: skip
     pairs += [f"{key}={value}" for key, value in optional.items() if value is not None]
-    return override(preset, [*pairs, f"overwrite={args.overwrite}", *args.set])
+    return override(preset(method, args.env, args.noise, args.noise_mode), [*pairs, *args.set])
 
 
 def continuous_expert(args: argparse.Namespace, episodes: int) -> tuple[dict, dict]:
     """Demonstrations from --policy RUN, or from a PPO-Lag preset run trained next to --out first."""
-    from uaicrl_jax.runner import forward
+    from uaicrl_jax.runner.demonstrations import expert_from_run
 
     out = Path(args.out)
     run_dir = Path(args.policy) if args.policy else out.with_name(out.stem + "-ppo-lag")
     if not args.policy:
-        resume = (run_dir / "config.json").is_file()
-        pairs = [f"seeds={args.seed}", f"out={run_dir}", f"resume={resume}", f"env.noise_mode={args.noise_mode}"]
-        config = forward_config(
-            args.env, args.noise, "ppo-lag", pairs + ([f"env.physics={args.physics}"] if args.physics else [])
+        config = preset("ppo-lag", args.env, args.noise, args.noise_mode, seeds=(args.seed,))
+        config = dataclasses.replace(
+            config,
+            env=dataclasses.replace(config.env, physics=args.physics),
+            out=str(run_dir),
+            resume=(run_dir / "config.json").is_file(),
         )
         print(f"training the PPO-Lag expert in {run_dir} (the preset's budget; pass --policy RUN to reuse a run)")
-        forward.train_forward(config)
-    return forward.expert_from_run(run_dir, episodes, args.seed, args.feasible_only)
+        train(config)
+    return expert_from_run(run_dir, episodes, args.seed, args.feasible_only)
 
 
 def run_expert(args: argparse.Namespace) -> None:
@@ -346,13 +336,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "train":
-            config = train_config(args)
-            if isinstance(config, ForwardConfig):
-                from uaicrl_jax.runner.forward import train_forward
-
-                train_forward(config)
-            else:
-                train(config)
+            train(train_config(args))
         elif args.command == "expert":
             run_expert(args)
         else:

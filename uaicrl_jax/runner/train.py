@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import platform
 import shutil
 import subprocess
@@ -35,18 +36,18 @@ EVAL_STREAM = 2**31 - 1  # folded into each seed's key for the evaluation episod
 SUMMARY_METRICS = ("violation_rate", "feasible_reward", "reward", "reward_valid")
 
 
-def stepped_together(config) -> int:
-    """The most envs that one step call of a run carries, all seeds together (forward or ICRL
-    config): what MuJoCo Warp's contact buffer, shared by a batch, is sized for."""
-    loop, ftg = config.loop, getattr(config, "ftg", None)
-    generated = 2 * ftg.generated if ftg else 0  # both flows' episodes step together
-    return len(config.seeds) * max(
-        config.ppo.num_envs, loop.eval_episodes, getattr(loop, "nominal_episodes", 0), generated
-    )
+def stepped_together(config: TrainConfig) -> int:
+    """The most envs that one step call of a run carries, all seeds together: what MuJoCo Warp's
+    contact buffer, shared by a batch, is sized for."""
+    method, loop = icrl.METHODS[config.method], config.loop
+    sizes = [config.ppo.num_envs, loop.eval_episodes]
+    if method.cost_source == "learned":  # the nominal episodes, and both flows' generated ones together
+        sizes += [loop.nominal_episodes, 2 * config.ftg.generated if method.augment else 0]
+    return len(config.seeds) * max(sizes)
 
 
-def make_env(config):
-    """The env of a run config (ICRL or forward), bad options as a ConfigError."""
+def make_env(config: TrainConfig):
+    """The env of a run config, bad options as a ConfigError."""
     try:
         options = envs.options_for(config.env)
         if options.get("impl") == "warp":
@@ -61,17 +62,17 @@ def default_out(config: TrainConfig) -> Path:
     return Path("runs") / f"{config.env.name}-{config.method}-{stamp}"
 
 
-def load_run_config(out: Path, cls: type = TrainConfig):
-    """The resolved config (of dataclass `cls`) a run directory was started with, its `out` that
-    directory (config.json names where the run was started, which a moved run has left)."""
+def load_run_config(out: Path) -> TrainConfig:
+    """The resolved config a run directory was started with, its `out` that directory (config.json
+    names where the run was started, which a moved run has left)."""
     path = Path(out) / "config.json"
     if not path.is_file():
         raise TrainingError(f"{str(out)!r} holds no run to resume (no config.json); start it without --resume")
     stored = json.loads(path.read_text())["config"]
-    return dataclasses.replace(from_dict(cls, stored), out=str(out))
+    return dataclasses.replace(from_dict(TrainConfig, stored), out=str(out))
 
 
-# What a run directory holds (`run`, `forward.train`, the driver); --overwrite deletes nothing else.
+# What a run directory holds (`run`, the driver); --overwrite deletes nothing else.
 RUN_FILES = frozenset(
     {
         "config.json",
@@ -102,18 +103,18 @@ def not_a_run(out: Path) -> str | None:
     return None if (out / "config.json").is_file() else "has no config.json"
 
 
-def prepare_directory(out: Path, config, length_field: str = "iterations", check_only: bool = False) -> None:
+def prepare_directory(out: Path, config: TrainConfig, check_only: bool = False) -> None:
     """Refuse to touch a user's files unless --overwrite or --resume says so; a resumed run must keep
-    its config except its length (`loop.<length_field>`) and its wall-time limit (`loop.max_seconds`).
+    its config except its length (`loop.iterations`) and its wall-time limit (`loop.max_seconds`).
     --overwrite replaces only a run directory: one with a config.json and nothing but `RUN_FILES`.
     Call it with `check_only` first and for real once every input has loaded, so that a bad input
     leaves the old run as it was."""
     check_out(out)
     occupied = out.exists() and any(out.iterdir())
     if config.resume:
-        stored = load_run_config(out, type(config))
+        stored = load_run_config(out)
         mine, theirs = to_dict(dataclasses.replace(config, resume=False, overwrite=False)), to_dict(stored)
-        for field in (length_field, "max_seconds"):
+        for field in ("iterations", "max_seconds"):
             mine["loop"].pop(field), theirs["loop"].pop(field)
         for key in ("out", "resume", "overwrite"):
             mine.pop(key), theirs.pop(key)
@@ -121,7 +122,7 @@ def prepare_directory(out: Path, config, length_field: str = "iterations", check
             differing = sorted(k for k in mine if mine[k] != theirs[k])
             raise TrainingError(
                 f"{str(out)!r} was started with a different config ({', '.join(differing)} differ); "
-                f"resume it with the same settings (only loop.{length_field} and loop.max_seconds may change)"
+                "resume it with the same settings (only loop.iterations and loop.max_seconds may change)"
             )
         return
     if occupied and not config.overwrite:
@@ -198,9 +199,29 @@ def seed_summary(values: list[float]) -> dict[str, float]:
     return {"mean": float(np.mean(values)), "std": float(np.std(values))}
 
 
-def build_program(config: TrainConfig, env, expert_arrays: dict[str, np.ndarray]) -> icrl.AlgorithmOne:
+def uses_demonstrations(config: TrainConfig) -> bool:
+    """Whether a run reads demonstrations: to learn the constraint, or on a tabular task (whose
+    cost map and recovery scores are drawn against the expert's cells)."""
+    return icrl.METHODS[config.method].cost_source == "learned" or envs.kind(config.env.name) == "tabular"
+
+
+def load_demonstrations(config: TrainConfig, env) -> tuple[dict | None, dict, Path | None]:
+    """(arrays, metadata, path) of the run's expert file (made and cached where the task can), or
+    (None, {}, None) for a run that reads none."""
+    if not uses_demonstrations(config):
+        return None, {}, None
+    return experts.load_or_make(env, config.expert.path, config.expert.episodes, config.expert.seed)
+
+
+def build_program(config: TrainConfig, env, expert_arrays: dict[str, np.ndarray] | None) -> icrl.AlgorithmOne:
     """The run's compiled-loop description; continuous FTG's expert flow is fitted to the raw demonstrations."""
-    return programs.build(config, env).with_expert(expert_arrays)
+    program = programs.build(config, env)
+    return program if expert_arrays is None else program.with_expert(expert_arrays)
+
+
+def expert_batch_of(env, expert_arrays: dict[str, np.ndarray] | None):
+    """The demonstrations as the loop takes them; a run that reads none passes one masked-out step."""
+    return experts.no_demonstrations(env) if expert_arrays is None else experts.to_batch(env, expert_arrays)
 
 
 def seed_keys(seeds: list[int]) -> jax.Array:
@@ -233,14 +254,12 @@ def run(
     if config.resume:  # the map first: the demonstrations are checked against it
         check_inputs(out, inputs)
 
-    expert_arrays, expert_meta, expert_path = experts.load_or_make(
-        env, config.expert.path, config.expert.episodes, config.expert.seed
-    )
+    expert_arrays, expert_meta, expert_path = load_demonstrations(config, env)
     expert_input = input_digests(expert=expert_path)
     if config.resume:
         check_inputs(out, expert_input)
     inputs |= expert_input
-    expert_batch = experts.to_batch(env, expert_arrays)
+    expert_batch = expert_batch_of(env, expert_arrays)
     program = build_program(config, env, expert_arrays)
     prepare_directory(out, config)  # every input has loaded: only now may --overwrite delete
     params = icrl.dynamic_params(config)
@@ -251,12 +270,9 @@ def run(
     if config.resume:
         progress = driver.resume_from(out, states, log)
         log(f"resuming {out} at iteration {progress.done}")
-    run_record = {
-        "config": to_dict(config),
-        "versions": versions(),
-        "expert": {"path": str(expert_path), **expert_meta},
-        "inputs": inputs,
-    }
+    run_record = {"config": to_dict(config), "versions": versions(), "inputs": inputs}
+    if expert_path is not None:
+        run_record["expert"] = {"path": str(expert_path), **expert_meta}
     write_json(out / "config.json", run_record)
     progress = driver.run_chunks(
         program.chunk, progress, (params, expert_batch), config.loop.iterations, config.loop.iterations_per_call,
@@ -275,7 +291,7 @@ def run(
     write_json(out / "results.json", results)
     write_json(out / "timing.json", progress.timing())
     write_plots(program, states, config, env, expert_arrays, out)
-    log(summary_table(results, progress.compile_seconds, progress.run_seconds, out))
+    log(summary_table(results, progress.timing(), out))
     return results, program, states
 
 
@@ -291,24 +307,37 @@ def evaluate(program: icrl.AlgorithmOne, states, config: TrainConfig, seeds: lis
     episodes = config.loop.eval_episodes
     per_episode = jax.jit(jax.vmap(lambda s, k: program.evaluate(s, k, episodes, temperature)))(states, keys)
     per_episode = jax.tree.map(np.asarray, per_episode)
-    per_seed = [
-        {"seed": seed, **{name: float(per_episode[name][i].mean()) for name in SUMMARY_METRICS}}
-        for i, seed in enumerate(seeds)
-    ]
+    level = config.loop.eval_cvar_level
+    per_seed = []
+    for i, seed in enumerate(seeds):
+        row = {name: float(per_episode[name][i].mean()) for name in SUMMARY_METRICS}
+        if "episode_cost" in per_episode:  # a continuous task: the episode cost's mean and its CVaR
+            cost = per_episode["episode_cost"][i]
+            row |= {"episode_cost": float(cost.mean()), "episode_cost_cvar": upper_tail_mean(cost, level)}
+        per_seed.append({"seed": seed, **row})
     options = env.options()
-    if hasattr(env, "num_states"):  # the Gridworld: which paper map, if any
+    tabular = envs.is_tabular(env)
+    if tabular:  # which paper map, if any
         options["setting"] = config.env.setting if config.env.map_file is None else None
     if program.method.distributional:
         options.update(risk=config.solver.risk_measure, risk_level=config.solver.risk_level)
-    return {
+    names = [name for name in per_seed[0] if name != "seed"]
+    results = {
         "env": env.name,
         "method": config.method,
         "options": options,
         "seeds": seeds,
         "eval_episodes": episodes,
         "per_seed": per_seed,
-        "summary": {name: seed_summary([row[name] for row in per_seed]) for name in SUMMARY_METRICS},
+        "summary": {name: seed_summary([row[name] for row in per_seed]) for name in names},
     }
+    return results if tabular else results | {"eval_cvar_level": level}
+
+
+def upper_tail_mean(values: np.ndarray, level: float) -> float:
+    """CVaR at `level`: the mean of the worst (largest) ceil(level n) of n values."""
+    worst = np.sort(values)[::-1][: max(1, math.ceil(level * len(values)))]
+    return float(worst.mean())
 
 
 # The two ways a Gridworld run's policy is evaluated (results.json "protocols"):
@@ -349,7 +378,7 @@ def write_plots(program: icrl.AlgorithmOne, states, config: TrainConfig, env, ex
     plot_dir.mkdir(exist_ok=True)
     title = f"{config.method} on {env.name}"
     plots.training_curves(read_metrics(out / "metrics.csv"), title, plot_dir / "training_curves.png")
-    if not hasattr(program, "cost_per_cell"):  # a continuous task: no cell map to draw
+    if not envs.is_tabular(env):  # a continuous task: no cell map to draw
         return
     cost = np.asarray(jax.vmap(program.cost_per_cell)(states.constraint_params)).mean(axis=0)
     visits = np.bincount(
@@ -361,7 +390,8 @@ def write_plots(program: icrl.AlgorithmOne, states, config: TrainConfig, env, ex
     )
 
 
-def summary_table(results: dict, compile_seconds: float, run_seconds: float, out: Path) -> str:
+def summary_table(results: dict, timing: dict, out: Path) -> str:
+    """The table a finished run prints: each metric's mean and std over the seeds, and its timing."""
     seeds = len(results["seeds"])
     lines = [
         f"\n{results['method']} on {results['env']}: {seeds} seeds x {results['eval_episodes']} evaluation episodes "
@@ -369,5 +399,8 @@ def summary_table(results: dict, compile_seconds: float, run_seconds: float, out
         f"{'metric':<18}{'mean':>10}{'std':>10}",
     ]
     lines += [f"{name:<18}{s['mean']:>10.3f}{s['std']:>10.3f}" for name, s in results["summary"].items()]
-    lines.append(f"compile {compile_seconds:.1f} s, run {run_seconds:.1f} s; outputs in {out}")
+    lines.append(
+        f"compile {timing['compile_seconds']:.1f} s, run {timing['run_seconds']:.1f} s "
+        f"({timing['env_steps_per_second']:,.0f} env steps/s); outputs in {out}"
+    )
     return "\n".join(lines)

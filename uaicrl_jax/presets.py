@@ -1,58 +1,23 @@
-"""Configuration of the continuous forward runs (PPO, PPO-Lag, DLPO with the true constraint) and
-the presets of the paper's five MuJoCo tasks.
+"""Typed presets: the config a method starts from on a continuous task.
 
-`preset(task, noise, method)` gives the paper's Table B.1 values where it lists them, the authors'
-PPO-Lag/DLPO configs where it does not (reference_algorithms.md §8.1-8.2), and our one deliberate
-departure: the batch layout. Each update still sees the authors' 5 envs x 2048 steps = 10,240
-samples and the run the authors' number of updates (so the multiplier moves as often), but laid out
-as 512 envs x 20 steps and 32 minibatches of 320 (the authors: minibatches of 64 or 128), so a GPU
-runs it in parallel.
+`preset(method, task, noise_std)` dispatches on what the method learns. A method that learns no cost
+(`ppo`, `ppo-lag`, `pi`, `pi-lag`, `dlpo`) runs the forward solver alone (`forward_preset`): one PPO
+update per loop iteration, no demonstrations, the paper's Table B.1 values where it lists them and
+the authors' PPO-Lag/DLPO configs where it does not (reference_algorithms.md §8.1-8.2). An
+ICRL-family method gets the authors' ICRL loop (`icrl_preset`). Our one deliberate departure is the
+batch layout: each update still sees the authors' 5 envs x 2048 steps = 10,240 samples and a run the
+authors' number of updates (so the multiplier moves as often), laid out as 512 envs x 20 steps and
+32 minibatches of 320 (the authors: minibatches of 64 or 128), so a GPU runs it in parallel.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-from uaicrl_jax.config import ConfigError, TrainConfig, check_finite, check_ranges, method_defaults, override
-from uaicrl_jax.ppo_lag import COST_CRITICS, PPOConfig
-from uaicrl_jax.risk import check_risk
-
-FORWARD_METHODS = ("ppo", "ppo-lag", "dlpo")
-
-
-@dataclasses.dataclass(frozen=True)
-class ForwardEnvConfig:
-    name: str = "blocked-halfcheetah"
-    noise_std: float = 0.1  # sigma of the Gaussian transition noise (paper: 0.1, 0.01, 0.001)
-    noise_mode: str = "gaussian"  # gaussian (paper) | reference (the authors' code)
-    physics: str | None = None  # faithful | fast; None: the task's default (docs/benchmarks.md)
-    solver_loop: str = "while"  # while | scan | unrolled: how MJX's solver iterates (envs.mjx_solver)
-    line_search: str = "scan"  # scan | while: how its line search iterates (envs.mjx_solver)
-    impl: str = "jax"  # jax (MJX's own code) | warp (MuJoCo Warp's kernels, needs warp-lang)
-    time_limit: int | None = None  # steps per episode; None: the task's (paper C.2: 1000, 500 or 100)
-    observation: str = "state"  # state | benchmark (Ant's 113-dimensional layout)
-
-
-@dataclasses.dataclass(frozen=True)
-class ForwardLoopConfig:
-    updates: int = 1000  # PPO updates of num_envs x rollout_steps env steps each
-    updates_per_call: int = 50  # updates per compiled call (a checkpoint and a progress line after each)
-    eval_episodes: int = 10  # fresh evaluation episodes per seed at the end (authors: 10, Pendulum 50)
-    eval_cvar_level: float = 0.25  # results report the CVaR at this level of the episode cost
-    max_seconds: float = 0.0  # stop after the first chunk that ends past this wall time; 0: no limit
-
-
-@dataclasses.dataclass(frozen=True)
-class ForwardConfig:
-    env: ForwardEnvConfig = ForwardEnvConfig()
-    method: str = "ppo-lag"
-    seeds: tuple[int, ...] = (0, 1, 2, 3)
-    ppo: PPOConfig = PPOConfig()
-    loop: ForwardLoopConfig = ForwardLoopConfig()
-    out: str | None = None
-    overwrite: bool = False
-    resume: bool = False
-
+from uaicrl_jax.config import TrainConfig, method_defaults
+from uaicrl_jax.icrl import METHODS
+from uaicrl_jax.icrl_continuous import solver_config
+from uaicrl_jax.ppo_lag import PPOConfig
 
 # Per task, sigma = 0.1: (PPO lr, target KL, reward GAE lambda, cost GAE lambda, nu init, nu lr,
 # CVaR level) from Table B.1; (clip, epochs, updates) from the authors' true-cost configs (§8.2;
@@ -85,71 +50,55 @@ def small_noise_updates(task: str, method: str, updates: int) -> int:
     return 100 * 5 if method == "dlpo" else 300 * 2
 
 
-def preset(task: str, noise_std: float = 0.1, method: str = "ppo-lag") -> ForwardConfig:
-    """The paper's settings for `method` on `task` at transition noise `noise_std`."""
-    if task not in TASK_VALUES:
-        raise ConfigError(f"no preset for env {task!r}; presets exist for {', '.join(TASK_VALUES)}")
-    values = dict(TASK_VALUES[task])
-    updates = values.pop("updates")
-    if noise_std < 0.1:
-        updates = small_noise_updates(task, method, updates)
-    ppo = PPOConfig(
+def task_ppo(task: str) -> PPOConfig:
+    """The forward solver section of `task` (its PPO-Lag values; a method's critic and risk are set
+    from it by `icrl_continuous.solver_config`)."""
+    values = {name: value for name, value in TASK_VALUES[task].items() if name not in ("updates", "risk_level")}
+    return PPOConfig(
         num_envs=512, rollout_steps=20, minibatches=32,  # ours: 10,240 samples per update, as the authors'
         policy_hidden=(64, 64), critic_hidden=(64, 64), cost_critic_hidden=(256, 256),  # Table B.1
         num_quantiles=64, gamma=0.99, cost_gamma=0.99,  # Table B.1
         budget=1e-8,  # the paper's epsilon (App. B.3); the authors' code uses 0
-        cost_critic="spline" if method == "dlpo" else "scalar",
-        risk_measure="cvar" if method == "dlpo" else "expectation",  # Table B.1: CVaR (DLPO-averse)
         **values,
     )  # fmt: skip
-    if method == "ppo":
-        ppo = dataclasses.replace(ppo, multiplier_init=0.0, multiplier_lr=0.0)  # the multiplier stays 0
-    loop = ForwardLoopConfig(updates=updates, eval_episodes=EVAL_EPISODES.get(task, 10))
-    return ForwardConfig(ForwardEnvConfig(task, noise_std), method, ppo=ppo, loop=loop)
 
 
-def forward_config(task: str, noise_std: float, method: str, assignments: list[str]) -> ForwardConfig:
-    """The preset (or, for a task without one, the defaults), then `section.field=value` overrides."""
-    if method not in FORWARD_METHODS:
-        raise ConfigError(f"method {method!r} is not one of {', '.join(FORWARD_METHODS)} on env {task!r}")
-    base = preset(task, noise_std, method) if task in TASK_VALUES else ForwardConfig(method=method)
-    config = override(base, [f"env.name={task}", f"env.noise_std={noise_std}", *assignments])
-    return validate(config)
+FORWARD_LOOP = dict(iterations=1000, iterations_per_call=50, forward_updates=1, eval_episodes=10)  # no preset
 
 
-def validate(config: ForwardConfig) -> ForwardConfig:
-    """Raise `ConfigError` with one sentence for the first value that is not allowed."""
-    check_finite(config)
-    ppo, loop = config.ppo, config.loop
-    checks = [
-        (config.method in FORWARD_METHODS, f"method {config.method!r} is not one of {', '.join(FORWARD_METHODS)}"),
-        (len(config.seeds) > 0, "at least one seed is needed"),
-        (len(set(config.seeds)) == len(config.seeds), f"seeds {list(config.seeds)} repeat a value"),
-        (config.env.noise_std >= 0, f"noise {config.env.noise_std} is negative (env.noise_std); sigma must be >= 0"),
-        (ppo.cost_critic in COST_CRITICS, f"cost_critic {ppo.cost_critic!r} is not one of {', '.join(COST_CRITICS)}"),
-        (ppo.multiplier_rule in ("ascent", "pid"), f"multiplier_rule {ppo.multiplier_rule!r} is not ascent or pid"),
-        (0.0 < ppo.gamma < 1.0, f"gamma {ppo.gamma} is outside (0, 1)"),
-        (ppo.learning_rate > 0, f"learning rate {ppo.learning_rate} must be > 0"),
-        (min(ppo.num_envs, ppo.rollout_steps, ppo.epochs, ppo.minibatches) >= 1,
-         "num_envs, rollout_steps, epochs and minibatches must be at least 1"),
-        (ppo.minibatches < 1 or (ppo.num_envs * ppo.rollout_steps) % ppo.minibatches == 0,
-         f"num_envs x rollout_steps = {ppo.num_envs * ppo.rollout_steps} is not divisible by "
-         f"minibatches={ppo.minibatches}"),
-        (loop.updates >= 1, f"updates {loop.updates} must be at least 1"),
-        (loop.updates_per_call >= 1, f"updates_per_call {loop.updates_per_call} must be at least 1"),
-        (loop.eval_episodes >= 1, f"eval_episodes {loop.eval_episodes} must be at least 1"),
-        (0.0 < loop.eval_cvar_level <= 1.0, f"eval_cvar_level {loop.eval_cvar_level} is outside (0, 1]"),
-        (loop.max_seconds >= 0, f"max_seconds {loop.max_seconds} is negative"),
-    ]  # fmt: skip
-    for ok, message in checks:
-        if not ok:
-            raise ConfigError(message)
-    try:
-        check_risk(ppo.risk_measure, ppo.risk_level)
-    except ValueError as error:
-        raise ConfigError(str(error)) from None
-    check_ranges(config)
-    return config
+def forward_preset(
+    method: str, task: str, noise_std: float = 0.1, noise_mode: str = "gaussian", seeds: tuple[int, ...] = (0,)
+) -> TrainConfig:
+    """The config a method that learns no cost starts from on continuous `task`: one PPO update per
+    iteration (a metrics row and, every `iterations_per_call`, a checkpoint), the authors' number of
+    updates, and on a task of TASK_VALUES its Table B.1 solver, DLPO risk-averse (CVaR at the task's level)."""
+    config = method_defaults(method)
+    loop, ppo, solver = dict(FORWARD_LOOP), config.ppo, config.solver
+    if task in TASK_VALUES:
+        ppo = task_ppo(task)
+        updates = TASK_VALUES[task]["updates"]
+        loop |= dict(iterations=small_noise_updates(task, method, updates) if noise_std < 0.1 else updates,
+                     eval_episodes=EVAL_EPISODES.get(task, 10))  # fmt: skip
+        if METHODS[method].distributional:  # Table B.1: DLPO-averse
+            solver = dataclasses.replace(solver, risk_measure="cvar", risk_level=TASK_VALUES[task]["risk_level"])
+    config = dataclasses.replace(
+        config,
+        env=dataclasses.replace(config.env, name=task, noise_std=noise_std, noise_mode=noise_mode, observation="state"),
+        solver=solver,
+        ppo=ppo,
+        loop=dataclasses.replace(config.loop, **loop),
+        seeds=tuple(seeds),
+    )
+    return dataclasses.replace(config, ppo=solver_config(config, METHODS[method]))
+
+
+def preset(
+    method: str, task: str, noise_std: float = 0.1, noise_mode: str = "gaussian", seeds: tuple[int, ...] = (0,)
+) -> TrainConfig:
+    """The config `method` starts from on continuous `task`: `icrl_preset` for a method that learns
+    the constraint, `forward_preset` for one that does not."""
+    make = icrl_preset if METHODS[method].cost_source == "learned" else forward_preset
+    return make(method, task, noise_std, noise_mode, seeds)
 
 
 # The ICRL loop on each task at sigma = 0.1 (the authors' UAICRL/ICRL configs, reference_algorithms.md
@@ -198,7 +147,7 @@ def with_task_preset(config: TrainConfig, task: str, noise_std: float) -> TrainC
     (s', a), as the authors'). The forward solver's critic and risk follow from the method and the
     `solver` section (`icrl_continuous.solver_config`), whose risk level is the task's Table B.1 level."""
     iterations, updates, episodes, hidden, lr, beta, backward = ICRL_LOOP[task]
-    forward = preset(task, noise_std, "ppo-lag").ppo
+    forward = task_ppo(task)
     kept = {name: getattr(config.ppo, name) for name in METHOD_SET_PPO_FIELDS}
     replace = dataclasses.replace
     return replace(
