@@ -105,3 +105,7 @@ def test_unknown_names_are_refused_with_the_registered_ones():
         envs.register("test-corridor", Corridor)
     with pytest.raises(ValueError, match="kind='grid' is not one of tabular, continuous"):
         envs.register("another", Corridor, kind="grid")
+
+
+def test_every_solver_family_an_env_can_register_has_a_program_builder():
+    assert set(programs.BUILDERS) == set(envs.KINDS)

@@ -1,6 +1,6 @@
-"""A run's program from its config: the tabular `icrl.Program` on a task registered as tabular,
-`icrl_continuous.ContinuousProgram` on a continuous one, with the method's constraint model (from
-the `constraints` registry) and FTG.
+"""A run's program from its config: the builder of the env's registry kind (`BUILDERS`: the tabular
+`icrl.Program`, `icrl_continuous.ContinuousProgram`), with the method's constraint model (from the
+`constraints` registry) and FTG.
 
     build(config, env) -> program        resolved(config, env) -> the config as the program runs it
 """
@@ -8,6 +8,7 @@ the `constraints` registry) and FTG.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any, Callable
 
 import envs
 from uaicrl_jax import constraints, icrl, policy_iteration
@@ -52,11 +53,13 @@ def resolved(config: TrainConfig, env) -> TrainConfig:
 
 
 def build(config: TrainConfig, env) -> icrl.AlgorithmOne:
-    """The program of a run: tabular on the Gridworld, `icrl_continuous` on the continuous tasks."""
+    """The program of a run, by the builder of its env's registry kind (`envs.kind`)."""
+    return BUILDERS[envs.kind(env.name)](config, env, icrl.METHODS[config.method])
+
+
+def build_tabular(config: TrainConfig, env, method: icrl.Method) -> icrl.Program:
+    """Algorithm 1 solved exactly: (distributional) Lagrangian policy iteration on the known model."""
     s, f = config.solver, config.ftg
-    method = icrl.METHODS[config.method]
-    if not envs.is_tabular(env):
-        return build_continuous(config, env, method)
     ftg = None
     if method.augment:
         ftg = DiscreteFTG(env, **flow_settings(f), expert_steps=f.expert_steps, nominal_steps=f.nominal_steps)
@@ -87,7 +90,8 @@ def build(config: TrainConfig, env) -> icrl.AlgorithmOne:
     )
 
 
-def build_continuous(config: TrainConfig, env, method: icrl.Method):
+def build_continuous(config: TrainConfig, env, method: icrl.Method) -> ContinuousProgram:
+    """Algorithm 1 with PPO-Lag / DLPO as the forward step (the solver alone for a method that learns no cost)."""
     f = config.ftg
     ftg = None
     if method.augment:
@@ -120,3 +124,10 @@ def build_continuous(config: TrainConfig, env, method: icrl.Method):
         nominal_steps=f.nominal_steps,
         expert_budget=config.solver.budget_from == "expert",
     )
+
+
+# A program builder per solver family (`envs.KINDS`): (config, env, method) -> the run's program
+BUILDERS: dict[str, Callable[[TrainConfig, Any, icrl.Method], icrl.AlgorithmOne]] = {
+    "tabular": build_tabular,
+    "continuous": build_continuous,
+}
