@@ -76,6 +76,14 @@ def test_a_runs_config_json_reruns_it_to_the_same_numbers(tmp_path, capsys):
     assert f"--config {str(tmp_path / 'bad.json')!r} is not a readable JSON file" in capsys.readouterr().err
 
 
+def test_typed_assignments_set_dotted_fields_and_leave_the_rest():
+    from uaicrl_jax.config import assign
+
+    config = assign(TrainConfig(), {"loop.iterations": 3, "seeds": (4, 5), "env.map_file": "m.map"})
+    assert (config.loop.iterations, config.seeds, config.env.map_file) == (3, (4, 5), "m.map")
+    assert config.loop.eval_episodes == TrainConfig().loop.eval_episodes and config.env.name == "gridworld"
+
+
 def test_config_round_trip_and_overrides():
     config = override(TrainConfig(), ["method=dlpo", "seeds=3,4", "constraint.hidden=32,32", "overwrite=yes"])
     assert config.method == "dlpo" and config.seeds == (3, 4) and config.constraint.hidden == (32, 32)

@@ -389,6 +389,15 @@ def from_dict(cls: type, data: dict, where: str = "config") -> Any:
     return cls(**values)
 
 
+def assign(config: Any, values: dict[str, Any]) -> Any:
+    """`config` with each dotted field (`loop.iterations`, `seeds`) set to its value, already typed:
+    what the CLI's flags give; `override` parses `--set` strings."""
+    for dotted, value in values.items():
+        head, _, rest = dotted.partition(".")
+        config = dataclasses.replace(config, **{head: assign(getattr(config, head), {rest: value}) if rest else value})
+    return config
+
+
 def override(config: Any, assignments: list[str]) -> Any:
     """Apply `section.field=value` (or `field=value` for top-level fields) assignments to a config."""
     data = to_dict(config)

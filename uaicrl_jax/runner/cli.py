@@ -12,10 +12,11 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import envs
 from uaicrl_jax import experts, icrl
-from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, from_dict, method_config, override, validate
+from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, assign, from_dict, method_defaults, override, validate
 from uaicrl_jax.presets import icrl_preset, preset
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
 
@@ -40,11 +41,10 @@ def _env_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--physics", choices=("faithful", "fast"), help="MuJoCo tasks: physics (the task's default)")
 
 
-def _env_overrides(args: argparse.Namespace) -> list[str]:
-    pairs = [f"env.name={args.env}", f"env.setting={args.setting}", f"env.random_rate={args.random_rate}"]
-    if args.map_file:
-        pairs.append(f"env.map_file={args.map_file}")
-    return pairs
+def gridworld_flags(args: argparse.Namespace) -> dict[str, Any]:
+    """The env section that the Gridworld flags give."""
+    return {"env.name": args.env, "env.setting": args.setting, "env.random_rate": args.random_rate,
+            "env.map_file": args.map_file}  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -155,8 +155,7 @@ def run_bench(args: argparse.Namespace) -> None:
                 f"bench icrl times an ICRL-family method on a continuous task, not {args.method!r} on {args.env!r}"
             )
         start = icrl_preset(args.method, args.env, args.noise, seeds=tuple(range(args.seeds)))
-        expert = dataclasses.replace(start.expert, path=args.expert)
-        config = override(dataclasses.replace(start, expert=expert), args.set)
+        config = override(assign(start, {"expert.path": args.expert}), args.set)
         bench.print_icrl_result(bench.bench_icrl(config, args.repeats), args.json)
         return
     if not is_continuous(args.env):
@@ -179,10 +178,14 @@ def run_bench(args: argparse.Namespace) -> None:
     bench.print_env_result(result, args.json)
 
 
-def seed_list(args: argparse.Namespace) -> str:
+def run_flags(args: argparse.Namespace) -> dict[str, Any]:
+    """The fields that `uaicrl train`'s run flags give on every task (a flag left out: the config's own)."""
     if args.seeds < 1:
         raise ConfigError(f"--seeds {args.seeds} must be at least 1")
-    return ",".join(str(args.seed + i) for i in range(args.seeds))
+    given = {"loop.iterations": args.iterations, "solver.risk_measure": args.risk, "solver.risk_level": args.risk_level,
+             "expert.path": args.expert, "out": args.out}  # fmt: skip
+    fixed = {"seeds": tuple(range(args.seed, args.seed + args.seeds)), "overwrite": args.overwrite}
+    return fixed | {key: value for key, value in given.items() if value is not None}
 
 
 # `uaicrl train` options that a stored config.json fixes: refused with --resume and with --config
@@ -230,8 +233,12 @@ def config_from_file(args: argparse.Namespace) -> TrainConfig:
     if not isinstance(tree, dict):
         raise ConfigError(f"--config {str(path)!r} holds no config (a run's config.json has one under 'config')")
     config = dataclasses.replace(from_dict(TrainConfig, tree), out=args.out, overwrite=args.overwrite, resume=False)
-    config = override(config, ([f"loop.iterations={args.iterations}"] if args.iterations else []) + args.set)
-    return validate(config)
+    return validate(override(with_length(config, args.iterations), args.set))
+
+
+def with_length(config: TrainConfig, iterations: int | None) -> TrainConfig:
+    """`config` with --iterations, where given."""
+    return config if iterations is None else assign(config, {"loop.iterations": iterations})
 
 
 def train_config(args: argparse.Namespace) -> TrainConfig:
@@ -243,7 +250,7 @@ def train_config(args: argparse.Namespace) -> TrainConfig:
         check_resume_flags(args)
         config = dataclasses.replace(load_run_config(Path(args.out)), resume=True, overwrite=False)
         # --set may change only loop.max_seconds here: prepare_directory refuses any other change
-        return override(config, ([f"loop.iterations={args.iterations}"] if args.iterations else []) + args.set)
+        return override(with_length(config, args.iterations), args.set)
     continuous = is_continuous(args.env)
     method = args.method or ("ppo-lag" if continuous else "icrl")
     if method not in METHODS:
@@ -252,19 +259,7 @@ def train_config(args: argparse.Namespace) -> TrainConfig:
         return continuous_config(args, method)
     if args.physics or args.noise_mode != "gaussian":
         raise ConfigError(f"--physics and --noise-mode are for the MuJoCo tasks, not for env {args.env!r}")
-    pairs = _env_overrides(args) + [f"seeds={seed_list(args)}"]
-    if args.iterations is not None:
-        pairs.append(f"loop.iterations={args.iterations}")
-    if args.risk is not None:
-        pairs.append(f"solver.risk_measure={args.risk}")
-    if args.risk_level is not None:
-        pairs.append(f"solver.risk_level={args.risk_level}")
-    if args.expert:
-        pairs.append(f"expert.path={args.expert}")
-    if args.out:
-        pairs.append(f"out={args.out}")
-    pairs += [f"overwrite={args.overwrite}", *args.set]
-    return method_config(method, pairs)
+    return override(assign(method_defaults(method), gridworld_flags(args) | run_flags(args)), args.set)
 
 
 def learns_cost(method: str) -> bool:
@@ -278,11 +273,8 @@ def continuous_config(args: argparse.Namespace, method: str) -> TrainConfig:
         raise ConfigError(f"--map is for Gridworld runs, not for env {args.env!r}")
     if args.expert and not learns_cost(method):
         raise ConfigError(f"--expert is for a method that learns the constraint; {method!r} reads no demonstrations")
-    pairs = [f"seeds={seed_list(args)}", f"overwrite={args.overwrite}"]
-    optional = {"env.physics": args.physics, "loop.iterations": args.iterations, "solver.risk_measure": args.risk,
-                "solver.risk_level": args.risk_level, "expert.path": args.expert, "out": args.out}  # fmt: skip
-    pairs += [f"{key}={value}" for key, value in optional.items() if value is not None]
-    return override(preset(method, args.env, args.noise, args.noise_mode), [*pairs, *args.set])
+    flags = run_flags(args) | ({"env.physics": args.physics} if args.physics else {})
+    return override(assign(preset(method, args.env, args.noise, args.noise_mode), flags), args.set)
 
 
 def continuous_expert(args: argparse.Namespace, episodes: int) -> tuple[dict, dict]:
@@ -322,7 +314,7 @@ def run_expert(args: argparse.Namespace) -> None:
     if is_continuous(args.env):
         arrays, meta = continuous_expert(args, episodes)
     else:
-        config = override(TrainConfig(), _env_overrides(args))
+        config = assign(TrainConfig(), gridworld_flags(args))
         arrays, meta = experts.generate(make_env(config), episodes, args.seed)
     experts.save(out, arrays, meta)
     print(
