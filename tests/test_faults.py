@@ -234,7 +234,12 @@ def test_sigterm_stops_after_the_chunk_in_flight_and_evaluates(tmp_path, neighbo
     finally:
         signal.signal(signal.SIGTERM, previous)
     results = json.loads((tmp_path / "cut" / "results.json").read_text())
-    assert (results["stopped_early"], results["iterations"], received) == (True, 2, [])
+    assert (results["stopped_early"], results["stop_reason"], results["iterations"], received) == (
+        True,
+        "sigterm",
+        2,
+        [],
+    )
     assert sorted(p.name for p in (tmp_path / "cut" / "checkpoints").iterdir()) == ["2"]
     assert snapshot(tmp_path, tmp_path / "cut") == before
 

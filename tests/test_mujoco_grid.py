@@ -66,7 +66,7 @@ def test_a_cell_stopped_by_its_wall_time_limit_is_marked_and_resumed(tmp_path, e
     assert mujoco_grid.main(["run", *grid, "--set", "loop.max_seconds=1e-6"]) == 0  # stops after iteration 1
     cell = ("point-wall", 0.0, "gacl")  # point-wall has no noise option
     results = mujoco_grid.results_of(tmp_path / "grid")[cell]
-    assert results["stopped_early"] and results["iterations"] == 1
+    assert results["stopped_early"] and results["stop_reason"] == "max_seconds" and results["iterations"] == 1
     capsys.readouterr()
     assert mujoco_grid.main(["table", "--out", str(tmp_path / "grid"), "--tasks", "point-wall"]) == 0
     table = capsys.readouterr().out

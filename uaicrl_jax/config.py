@@ -400,18 +400,27 @@ def assign(config: Any, values: dict[str, Any]) -> Any:
 
 def override(config: Any, assignments: list[str]) -> Any:
     """Apply `section.field=value` (or `field=value` for top-level fields) assignments to a config."""
-    data = to_dict(config)
+    values = {}
     for assignment in assignments:
         if "=" not in assignment:
             raise ConfigError(f"--set {assignment!r} is not of the form section.field=value")
         path, value = assignment.split("=", 1)
+        values[path] = value
+    return with_fields(config, values, "--set")
+
+
+def with_fields(config: Any, values: dict[str, Any], source: str) -> Any:
+    """`config` with each dotted field set to its value, converted to the field's type (a string of
+    `--set`, a TOML value of a sweep spec); an unknown section or field is refused naming `source`."""
+    data = to_dict(config)
+    for path, value in values.items():
         *sections, field = path.split(".")
-        node = data
+        node, given = data, f"{path}={value}"
         for section in sections:
             if not isinstance(node.get(section), dict):
-                raise ConfigError(f"--set {assignment!r}: there is no config section {section!r}")
+                raise ConfigError(f"{source} {given!r}: there is no config section {section!r}")
             node = node[section]
         if field not in node:
-            raise ConfigError(f"--set {assignment!r}: there is no field {field!r} in {'.'.join(sections) or 'config'}")
+            raise ConfigError(f"{source} {given!r}: there is no field {field!r} in {'.'.join(sections) or 'config'}")
         node[field] = value
     return from_dict(type(config), data)

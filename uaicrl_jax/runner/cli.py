@@ -1,4 +1,5 @@
-"""The `uaicrl` command line: `uaicrl train ...`, `uaicrl expert ...` and `uaicrl bench env|train|icrl ...`.
+"""The `uaicrl` command line: `uaicrl train ...`, `uaicrl expert ...`, `uaicrl sweep SPEC ...` and
+`uaicrl bench env|train|icrl ...`.
 
 Every run goes to one loop (`runner.train`) with one config (`config.TrainConfig`): on a tabular task
 the Gridworld settings, on a continuous one the task's preset (`presets.preset`: the forward solver
@@ -89,6 +90,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     expert.add_argument("--out", required=True, help="output .npz file")
     expert.add_argument("--overwrite", action="store_true", help="replace an existing file")
+
+    sweep = commands.add_parser("sweep", help="run a grid of runs from a TOML spec, resumable (runner.sweep)")
+    sweep.add_argument("spec", help="the sweep's TOML file: combine, [fixed] and [axes] of config fields")
+    sweep.add_argument("--out", required=True, help="the sweep's folder: cells/, locks/, results.csv")
+    sweep.add_argument("--dry-run", action="store_true", help="list the cells and their state; run nothing")
 
     bench = commands.add_parser("bench", help="measure throughput").add_subparsers(dest="target", required=True)
     bench_env = bench.add_parser("env", help="random-action rollout throughput of a MuJoCo task")
@@ -331,6 +337,10 @@ def main(argv: list[str] | None = None) -> int:
             train(train_config(args))
         elif args.command == "expert":
             run_expert(args)
+        elif args.command == "sweep":
+            from uaicrl_jax.runner import sweep
+
+            return sweep.run_sweep(sweep.load_spec(Path(args.spec)), Path(args.out), args.dry_run)
         else:
             run_bench(args)
     except USER_ERRORS as error:

@@ -46,6 +46,7 @@ class Progress:
     run_seconds: float = 0.0
     env_steps: float = 0.0
     stopped_early: bool = False
+    stop_reason: str | None = None  # why it stopped early: "max_seconds" or "sigterm"
     seed_devices: int = 1  # devices the seed axis was split over
     sessions: int = 1
     timed_iterations: int = 0  # iterations the seconds and steps above cover
@@ -207,6 +208,7 @@ def run_chunks(
             past_limit = max_seconds and time.perf_counter() - started > max_seconds
             if (past_limit or stop_requested.is_set()) and progress.done < total:
                 progress.stopped_early = True
+                progress.stop_reason = "max_seconds" if past_limit else "sigterm"
                 why = f"past max_seconds={max_seconds:g}" if past_limit else "SIGTERM received"
                 log(f"stopping after iteration {progress.done} of {total}: {why}")
                 break

@@ -287,7 +287,11 @@ def run(
     results = evaluate(program, states, config, seeds, env)
     if envs.is_tabular(env):
         results = with_tabular_scores(results, program, last_states, states, config, expert_batch)
-    results |= {"iterations": progress.done, "stopped_early": progress.stopped_early}
+    results |= {
+        "iterations": progress.done,
+        "stopped_early": progress.stopped_early,
+        "stop_reason": progress.stop_reason,
+    }
     write_json(out / "results.json", results)
     write_json(out / "timing.json", progress.timing())
     write_plots(program, states, config, env, expert_arrays, out)

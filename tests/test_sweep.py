@@ -1,0 +1,97 @@
+"""`uaicrl sweep`: a tiny Gridworld grid from a TOML spec runs every cell as `uaicrl train` would,
+skips what is done, respects another launcher's lock, and marks a cell stopped early as partial."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import socket
+
+import pytest
+
+from uaicrl_jax.runner import sweep
+from uaicrl_jax.runner.cli import main
+from uaicrl_jax.runner.train import train
+
+TINY_FIXED = """seeds = [0, 1]
+"loop.iterations" = 4
+"loop.iterations_per_call" = 2
+"loop.nominal_episodes" = 6
+"loop.eval_episodes" = 20
+"constraint.backward_iters" = 3
+"solver.iterations" = 3
+"expert.episodes" = 5
+"""
+
+
+def write_spec(path, axes: str, fixed: str = "", combine: str = "product"):
+    path.write_text(f'combine = "{combine}"\n[fixed]\n{TINY_FIXED}{fixed}[axes]\n{axes}')
+    return path
+
+
+def test_cells_are_the_product_or_the_zip_of_the_axes(tmp_path):
+    axes = 'method = ["icrl", "uaicrl"]\n"env.random_rate" = [0.01, 0.05]\n'
+    product = sweep.cells(sweep.load_spec(write_spec(tmp_path / "p.toml", axes)))
+    names = [f"method={m},random_rate={r}" for m in ("icrl", "uaicrl") for r in (0.01, 0.05)]
+    assert [c.name for c in product] == names
+    zipped = sweep.cells(sweep.load_spec(write_spec(tmp_path / "z.toml", axes, combine="zip")))
+    assert [c.values["env.random_rate"] for c in zipped] == [0.01, 0.05] and zipped[1].values["seeds"] == [0, 1]
+    config = sweep.cell_config(zipped[1], tmp_path / "grid")
+    assert (config.method, config.env.random_rate, config.seeds, config.loop.iterations) == ("uaicrl", 0.05, (0, 1), 4)
+    assert config.out == str(tmp_path / "grid" / "cells" / "method=uaicrl,random_rate=0.05")
+
+
+def test_a_sweep_runs_its_cells_once_and_tabulates_them(tmp_path, capsys):
+    spec, out = write_spec(tmp_path / "grid.toml", 'method = ["icrl", "pi-lag"]\n'), tmp_path / "grid"
+    assert main(["sweep", str(spec), "--out", str(out), "--dry-run"]) == 0
+    listed = capsys.readouterr().out
+    assert listed.count("     new  method=") == 2 and "2 cells" in listed and not out.exists()
+    assert main(["sweep", str(spec), "--out", str(out)]) == 0
+    with open(out / "results.csv") as file:
+        rows = list(csv.DictReader(file))
+    assert [(r["method"], r["seed"], r["iterations"]) for r in rows] == [
+        ("icrl", "0", "4"), ("icrl", "1", "4"), ("pi-lag", "0", "4"), ("pi-lag", "1", "4")]  # fmt: skip
+    cell = sweep.cells(sweep.load_spec(spec))[0]  # a cell is the run `uaicrl train` makes of its config
+    alone = train(sweep.cell_config(cell, tmp_path / "alone"), log=lambda _: None)
+    assert json.loads((out / "cells" / cell.name / "results.json").read_text())["per_seed"] == alone["per_seed"]
+    capsys.readouterr()
+    assert main(["sweep", str(spec), "--out", str(out)]) == 0
+    assert capsys.readouterr().out.count(": done") == 2  # a second launch runs nothing
+
+
+def test_a_held_cell_is_skipped_and_a_cell_stopped_early_is_partial(tmp_path, capsys):
+    spec, out = write_spec(tmp_path / "one.toml", 'method = ["pi-lag"]\n'), tmp_path / "grid"
+    lock = out / "locks" / "method=pi-lag.lock"
+    lock.parent.mkdir(parents=True)
+    lock.write_text(f"{os.getpid()} {socket.gethostname()}")  # a live launcher holds it
+    assert main(["sweep", str(spec), "--out", str(out)]) == sweep.PARTIAL_EXIT
+    assert f"skip method=pi-lag: pid {os.getpid()} on" in capsys.readouterr().out and not (out / "cells").exists()
+    lock.write_text(f"999999999 {socket.gethostname()}")  # a launcher that has ended: taken over
+    limited = write_spec(tmp_path / "limited.toml", 'method = ["pi-lag"]\n', '"loop.max_seconds" = 1e-9\n')
+    assert main(["sweep", str(limited), "--out", str(out)]) == sweep.PARTIAL_EXIT  # stops after its first chunk
+    results = json.loads((out / "cells" / "method=pi-lag" / "results.json").read_text())
+    assert (results["stopped_early"], results["stop_reason"], results["iterations"]) == (True, "max_seconds", 2)
+    assert main(["sweep", str(limited), "--out", str(out)]) == 0 and not lock.exists()  # the next launch ends it
+    assert json.loads((out / "cells" / "method=pi-lag" / "results.json").read_text())["iterations"] == 4
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('combine = "cross"\n[axes]\nmethod = ["icrl"]\n', "combine = 'cross'"),
+        ('[axes]\nmethod = "icrl"\n', "axis 'method'"),
+        ('combine = "zip"\n[axes]\nmethod = ["icrl", "pi"]\nseeds = [[0]]\n', "axes of one length"),
+        ('[fixed]\n"loop.bogus" = 1\n[axes]\nmethod = ["icrl"]\n', "there is no field 'bogus' in loop"),
+        ('[axes]\nmethod = ["icrl", "nope"]\n', "method 'nope' is not one of"),
+        ('[axis]\nmethod = ["icrl"]\n', "has no key 'axis'"),
+        ('[fixed.loop]\niterations = 2\n[axes]\nmethod = ["icrl"]\n', "'loop' in"),
+        ("[axes\n", "is not a readable TOML file"),
+    ],
+)
+def test_a_bad_spec_gets_one_sentence_before_anything_runs(tmp_path, capsys, text, message):
+    out = tmp_path / "grid"
+    (tmp_path / "bad.toml").write_text(text)
+    assert main(["sweep", str(tmp_path / "bad.toml"), "--out", str(out)]) == 2
+    error = capsys.readouterr().err
+    assert message in error and error.count("\n") == 1 and not out.exists()

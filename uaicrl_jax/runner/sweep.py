@@ -1,0 +1,235 @@
+"""`uaicrl sweep SPEC --out DIR`: a grid of runs from one TOML spec, one run directory per cell,
+resumable and safe to launch twice.
+
+The spec names config fields as `--set` does (dotted):
+
+    combine = "product"            # or "zip": the axes' i-th values together
+    [fixed]                        # every cell
+    "env.name" = "gridworld"
+    seeds = [0, 1, 2]
+    [axes]                         # one list per swept field
+    method = ["icrl", "uaicrl"]
+    "env.random_rate" = [0.01, 0.05]
+
+A cell starts from its method's config on its env (`presets.preset` on a continuous task, at the
+cell's `env.noise_std` and `env.noise_mode`; the method's defaults on a tabular one), then takes
+every field of the cell. Cells run one after the other on this machine, each one compiled program
+with its seeds vmapped (and split over the local devices), in DIR/cells/<cell>/ as `uaicrl train`
+writes a run. A finished cell is skipped, a started one resumed; a lock per cell (DIR/locks/) keeps
+a second launcher off the cell the first is running. A cell stopped early (`loop.max_seconds`,
+SIGTERM) is partial: the sweep exits with PARTIAL_EXIT (a SIGTERM also stops it launching more
+cells) and the next `uaicrl sweep` continues it. DIR/results.csv has one row per cell and seed.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import itertools
+import json
+import os
+import socket
+import tomllib
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import envs
+from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, method_defaults, validate, with_fields
+from uaicrl_jax.presets import preset
+
+PARTIAL_EXIT = 75  # EX_TEMPFAIL: some cell stopped before its budget; run the sweep again
+COMBINES = ("product", "zip")
+SPEC_KEYS = {"combine", "fixed", "axes"}
+START_FIELDS = ("method", "env.name", "env.noise_std", "env.noise_mode")  # what a cell's start depends on
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    fixed: dict[str, Any]
+    axes: dict[str, list]
+    combine: str = "product"
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    name: str  # its folder under DIR/cells
+    values: dict[str, Any]  # every field it sets: the fixed ones and its axes' values
+
+
+def load_spec(path: Path) -> Spec:
+    """The spec in TOML file `path`; a malformed one is refused in one sentence."""
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        raise ConfigError(f"sweep spec {str(path)!r} is not a readable TOML file ({error})") from None
+    unknown = sorted(set(data) - SPEC_KEYS)
+    if unknown:
+        raise ConfigError(
+            f"sweep spec {str(path)!r} has no key {unknown[0]!r}; its keys are {', '.join(sorted(SPEC_KEYS))}"
+        )
+    spec = Spec(data.get("fixed", {}), data.get("axes", {}), data.get("combine", "product"))
+    if spec.combine not in COMBINES:
+        raise ConfigError(f"combine = {spec.combine!r} in {str(path)!r} is not one of {', '.join(COMBINES)}")
+    tables = [field for field, value in (spec.fixed | spec.axes).items() if isinstance(value, dict)]
+    if tables:  # a [fixed.loop] table would replace the whole section, not the fields it names
+        raise ConfigError(
+            f'{tables[0]!r} in {str(path)!r} is a table; name each field dotted, as "{tables[0]}.FIELD" = ...'
+        )
+    for field, values in spec.axes.items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"axis {field!r} in {str(path)!r} is not a non-empty list of values")
+    lengths = {len(values) for values in spec.axes.values()}
+    if spec.combine == "zip" and len(lengths) > 1:
+        raise ConfigError(f"combine = 'zip' needs axes of one length; {str(path)!r} has lengths {sorted(lengths)}")
+    return spec
+
+
+def cells(spec: Spec) -> list[Cell]:
+    """Every cell of the spec, in the axes' order."""
+    fields = list(spec.axes)
+    rows = zip(*spec.axes.values()) if spec.combine == "zip" else itertools.product(*spec.axes.values())
+    return [Cell(cell_name(dict(zip(fields, row))), spec.fixed | dict(zip(fields, row))) for row in rows]
+
+
+def cell_name(swept: dict[str, Any]) -> str:
+    """`method=icrl,random_rate=0.05`: each swept field (its last part) and value; "all" for no axis."""
+    parts = [f"{field.rsplit('.', 1)[-1]}={text(value)}" for field, value in swept.items()]
+    return ",".join(parts).replace("/", "_") or "all"
+
+
+def text(value: Any) -> str:
+    return "-".join(map(str, value)) if isinstance(value, list) else str(value)
+
+
+def cell_config(cell: Cell, out: Path) -> TrainConfig:
+    """The cell's config: its method's start on its env, then every field it sets; its run
+    directory DIR/cells/<name>."""
+    values = dict(cell.values)
+    method, task = values.get("method", "icrl"), values.get("env.name", "gridworld")
+    if method not in METHODS:
+        raise ConfigError(f"cell {cell.name!r}: method {method!r} is not one of {', '.join(METHODS)}")
+    if envs.kind(task) == "continuous":
+        start = preset(method, task, float(values.get("env.noise_std", 0.1)), values.get("env.noise_mode", "gaussian"))
+    else:
+        start = method_defaults(method)
+    config = with_fields(start, values, f"sweep cell {cell.name!r}:")
+    return dataclasses.replace(config, out=str(out / "cells" / cell.name), overwrite=False, resume=False)
+
+
+def state_of(run_dir: Path) -> str:
+    """done (results of its whole budget), partial (stopped early), started (config.json, no
+    results yet) or new."""
+    results = run_dir / "results.json"
+    if results.is_file():
+        return "partial" if json.loads(results.read_text()).get("stopped_early") else "done"
+    return "started" if (run_dir / "config.json").is_file() else "new"
+
+
+@dataclasses.dataclass
+class Lock:
+    """DIR/locks/<cell>.lock, made atomically; one whose process is gone (same host) is taken over."""
+
+    path: Path
+
+    def acquire(self) -> str | None:
+        """None once held; else who holds it ("pid N on HOST")."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        mine = f"{os.getpid()} {socket.gethostname()}"
+        for _ in range(2):
+            try:
+                handle = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                holder = self.path.read_text().strip()
+                if not self.stale(holder):
+                    return f"pid {holder.replace(' ', ' on ', 1)}"
+                self.path.unlink(missing_ok=True)
+                continue
+            with os.fdopen(handle, "w") as file:
+                file.write(mine)
+            return None
+        return "another launcher"
+
+    @staticmethod
+    def stale(holder: str) -> bool:
+        """Whether the holder ("PID HOST") is a process of this host that has ended."""
+        pid, _, host = holder.partition(" ")
+        if host != socket.gethostname() or not pid.isdigit():
+            return False
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:
+            return False
+        return False
+
+    def release(self) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+def run_sweep(spec: Spec, out: Path, dry_run: bool = False, log: Callable[[str], None] = print) -> int:
+    """Run (or with `dry_run`, list) every cell of `spec` under `out`; the exit status: 0 when every
+    cell is done, PARTIAL_EXIT when some cell stopped early or another launcher holds it."""
+    from uaicrl_jax.runner.train import train
+
+    grid = cells(spec)
+    configs = [validate(cell_config(cell, out)) for cell in grid]  # every cell checked before anything runs
+    if dry_run:
+        for cell, config in zip(grid, configs):
+            log(f"{state_of(Path(config.out)):>8}  {cell.name}  ({config.method} on {config.env.name}, "
+                f"seeds {','.join(map(str, config.seeds))})")  # fmt: skip
+        log(f"{len(grid)} cells, {len(grid)} compiled programs (one per cell)")
+        return 0
+    out.mkdir(parents=True, exist_ok=True)
+    unfinished = 0
+    for cell, config in zip(grid, configs):
+        run_dir, lock = Path(config.out), Lock(out / "locks" / f"{cell.name}.lock")
+        if state_of(run_dir) == "done":
+            log(f"skip {cell.name}: done")
+            continue
+        holder = lock.acquire()
+        if holder is not None:
+            log(f"skip {cell.name}: {holder} is running it")
+            unfinished += 1
+            continue
+        try:
+            resume = state_of(run_dir) != "new"
+            log(f"{'resume' if resume else 'run'} {cell.name}")
+            results = train(dataclasses.replace(config, resume=resume), log)
+        finally:
+            lock.release()
+        if results["stopped_early"]:
+            unfinished += 1
+            if results.get("stop_reason") == "sigterm":
+                log(f"stopping the sweep after {cell.name}: SIGTERM received")
+                break
+    write_results_csv(out, grid, configs)
+    if unfinished:
+        log(f"{unfinished} cells not finished; run the sweep again to continue them (exit {PARTIAL_EXIT})")
+    return PARTIAL_EXIT if unfinished else 0
+
+
+def result_rows(grid: list[Cell], configs: list[TrainConfig]) -> Iterator[dict[str, Any]]:
+    """One row per seed of every cell that has results: its swept and fixed fields, then the metrics."""
+    for cell, config in zip(grid, configs):
+        path = Path(config.out) / "results.json"
+        if not path.is_file():
+            continue
+        results = json.loads(path.read_text())
+        timing_path = path.with_name("timing.json")
+        timing = json.loads(timing_path.read_text()) if timing_path.is_file() else {}
+        for row in results["per_seed"]:
+            fields = {name: text(value) for name, value in cell.values.items() if name != "seeds"}
+            yield {"cell": cell.name, **fields, **row, "iterations": results["iterations"],
+                   "stopped_early": results["stopped_early"], "run_seconds": timing.get("run_seconds"),
+                   "compile_seconds": timing.get("compile_seconds")}  # fmt: skip
+
+
+def write_results_csv(out: Path, grid: list[Cell], configs: list[TrainConfig]) -> None:
+    """DIR/results.csv: one row per cell and seed (the union of the cells' columns)."""
+    rows = list(result_rows(grid, configs))
+    columns = list(dict.fromkeys(name for row in rows for name in row))
+    with (out / "results.csv").open("w", newline="") as file:
+        writer = csv.DictWriter(file, columns)
+        writer.writeheader()
+        writer.writerows(rows)
