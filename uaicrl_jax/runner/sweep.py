@@ -40,7 +40,6 @@ from uaicrl_jax.presets import preset
 PARTIAL_EXIT = 75  # EX_TEMPFAIL: some cell stopped before its budget; run the sweep again
 COMBINES = ("product", "zip")
 SPEC_KEYS = {"combine", "fixed", "axes"}
-START_FIELDS = ("method", "env.name", "env.noise_std", "env.noise_mode")  # what a cell's start depends on
 
 
 @dataclasses.dataclass(frozen=True)
