@@ -44,6 +44,11 @@ class Method:
     fixed_multiplier: float | None = None  # GACL: a reward penalty, no dual update
 
     @property
+    def learns_cost(self) -> bool:
+        """Whether the method infers the constraint from demonstrations (the ICRL family)."""
+        return self.cost_source == "learned"
+
+    @property
     def dual_update(self) -> bool:
         """Whether the solver's multiplier follows the cost (no: no cost, or GACL's fixed penalty)."""
         return self.cost_source != "none" and self.fixed_multiplier is None
@@ -192,7 +197,7 @@ class AlgorithmOne:
         # AUGMENT (FTG) and BACKWARD: constraint inference
         constraint_params, opt_state = state.constraint_params, state.constraint_opt_state
         flows, buffer = state.flows, state.nominal_buffer
-        if self.method.cost_source == "learned":
+        if self.method.learns_cost:
             buffer, flows, expert_set, nominal_set, ftg_metrics = self.datasets(state, traj, expert, flow_key)
             constraint_params, opt_state, fit_metrics = self.constraint.fit(
                 constraint_params, opt_state, expert_set, nominal_set, fit_key
@@ -283,7 +288,7 @@ class Program(AlgorithmOne):
     def cost_per_cell(self, constraint_params: Any) -> jax.Array:
         if self.method.cost_source == "true":
             return self.true_cost
-        if self.method.cost_source == "learned":
+        if self.method.learns_cost:
             return self.learned_cost(constraint_params)
         return jnp.zeros(self.env.num_states)
 
@@ -304,7 +309,7 @@ class Program(AlgorithmOne):
         buffer = self.empty_buffer(self.env.num_states)
         solver = policy_iteration.init_state(self.model, self.solver_spec, multiplier)
         selected = None
-        if self.selection in SCORED_SELECTIONS and self.method.cost_source == "learned":
+        if self.selection in SCORED_SELECTIONS and self.method.learns_cost:
             selected = Selected(jnp.zeros((), jnp.int32), jnp.float32(-jnp.inf), params, solver)
         return LoopState(
             solver=solver,

@@ -66,7 +66,7 @@ class ContinuousProgram(AlgorithmOne):
     @property
     def samples(self) -> bool:
         """A method that learns no cost runs PPO alone: no nominal episodes, no backward step."""
-        return self.method.cost_source == "learned"
+        return self.method.learns_cost
 
     def init(self, seed_key: jax.Array, expert: ConstraintBatch) -> LoopState:
         constraint_key, solver_key, flow_key, loop_key = jax.random.split(seed_key, 4)
@@ -131,7 +131,7 @@ class ContinuousProgram(AlgorithmOne):
     @property
     def budget_from_expert(self) -> bool:
         """`expert_budget` applies to a learned cost; otherwise the PPO config's own budget stands."""
-        return self.expert_budget and self.method.cost_source == "learned"
+        return self.expert_budget and self.method.learns_cost
 
     def expert_step_cost(self, constraint_params: Any, expert: ConstraintBatch) -> jax.Array:
         """The demonstrations' mean per-step learned cost."""

@@ -97,7 +97,7 @@ def preset(
 ) -> TrainConfig:
     """The config `method` starts from on continuous `task`: `icrl_preset` for a method that learns
     the constraint, `forward_preset` for one that does not."""
-    make = icrl_preset if METHODS[method].cost_source == "learned" else forward_preset
+    make = icrl_preset if METHODS[method].learns_cost else forward_preset
     return make(method, task, noise_std, noise_mode, seeds)
 
 

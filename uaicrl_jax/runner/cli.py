@@ -23,7 +23,7 @@ from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, tr
 
 EXPERT_EPISODES = {"blocked-halfcheetah": 10}  # Table B.1: 10 HalfCheetah, 50 other MuJoCo tasks
 
-FORWARD_METHODS = tuple(name for name in METHODS if icrl.METHODS[name].cost_source != "learned")
+FORWARD_METHODS = tuple(name for name in METHODS if not icrl.METHODS[name].learns_cost)
 USER_ERRORS = (ConfigError, TrainingError, experts.ExpertDataError, ValueError)
 
 
@@ -270,7 +270,7 @@ def train_config(args: argparse.Namespace) -> TrainConfig:
 
 def learns_cost(method: str) -> bool:
     """Whether `method` (a name of the method table, or not) learns the constraint from demonstrations."""
-    return method in icrl.METHODS and icrl.METHODS[method].cost_source == "learned"
+    return method in icrl.METHODS and icrl.METHODS[method].learns_cost
 
 
 def continuous_config(args: argparse.Namespace, method: str) -> TrainConfig:

@@ -41,7 +41,7 @@ def stepped_together(config: TrainConfig) -> int:
     contact buffer, shared by a batch, is sized for."""
     method, loop = icrl.METHODS[config.method], config.loop
     sizes = [config.ppo.num_envs, loop.eval_episodes]
-    if method.cost_source == "learned":  # the nominal episodes, and both flows' generated ones together
+    if method.learns_cost:  # the nominal episodes, and both flows' generated ones together
         sizes += [loop.nominal_episodes, 2 * config.ftg.generated if method.augment else 0]
     return len(config.seeds) * max(sizes)
 
@@ -202,7 +202,7 @@ def seed_summary(values: list[float]) -> dict[str, float]:
 def uses_demonstrations(config: TrainConfig) -> bool:
     """Whether a run reads demonstrations: to learn the constraint, or on a tabular task (whose
     cost map and recovery scores are drawn against the expert's cells)."""
-    return icrl.METHODS[config.method].cost_source == "learned" or envs.kind(config.env.name) == "tabular"
+    return icrl.METHODS[config.method].learns_cost or envs.kind(config.env.name) == "tabular"
 
 
 def load_demonstrations(config: TrainConfig, env) -> tuple[dict | None, dict, Path | None]:
