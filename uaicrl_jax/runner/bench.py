@@ -187,11 +187,11 @@ def time_forward_training(config, updates: int, repeats: int) -> dict[str, float
     """Compile time and the best of `repeats` timed chunks of `updates` iterations of every seed of
     `config`, a method that learns no cost (one PPO update per iteration), as `uaicrl train` runs it."""
     from uaicrl_jax import icrl
-    from uaicrl_jax.runner.train import build_program, expert_batch_of, make_env, seed_keys
+    from uaicrl_jax.runner.train import build_program, expert_batch_of, init_states, make_env
 
     env = make_env(config)
     program, expert = build_program(config, env, None), expert_batch_of(env, None)
-    states = jax.jit(jax.vmap(program.init, in_axes=(0, None)))(seed_keys(list(config.seeds)), expert)
+    states = init_states(program, list(config.seeds), expert)
     _, times = timed(program.chunk(updates), (states, icrl.dynamic_params(config), expert), repeats)
     ppo = config.ppo
     steps = len(config.seeds) * updates * config.loop.forward_updates * ppo.num_envs * ppo.rollout_steps

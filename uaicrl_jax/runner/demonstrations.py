@@ -11,31 +11,31 @@ import numpy as np
 
 import envs
 from uaicrl_jax import experts, metrics, ppo_lag
+from uaicrl_jax.config import TrainConfig
 from uaicrl_jax.rollout import Transition, rollout_episodes
 from uaicrl_jax.runner import driver
 from uaicrl_jax.runner.train import (
     build_program,
     expert_batch_of,
+    init_states,
     load_demonstrations,
     load_run_config,
     make_env,
-    seed_keys,
 )
 
 FEASIBLE_OVERSAMPLE = 8  # --feasible-only rolls this many times the requested episodes to pick from
 
 
-def restore_run(run_dir: Path):
-    """(config, env, program, the states the run returns, seeds first) of a run directory."""
-    config = load_run_config(run_dir)
+def restore_run(run_dir: Path, config: TrainConfig):
+    """(env, program, the states the run returns, seeds first) of run directory `run_dir`, whose
+    config is `config` (`load_run_config`)."""
     env = make_env(config)
     arrays, _, _ = load_demonstrations(config, env)
     program = build_program(config, env, arrays)
-    init = jax.jit(jax.vmap(program.init, in_axes=(0, None)))
-    progress = driver.resume_from(run_dir, init(seed_keys(list(config.seeds)), expert_batch_of(env, arrays)))
+    progress = driver.resume_from(run_dir, init_states(program, list(config.seeds), expert_batch_of(env, arrays)))
     if progress.done == 0:
         raise driver.TrainingError(f"run {str(run_dir)!r} has no checkpoint to take a policy from")
-    return config, env, program, jax.vmap(program.returned)(progress.states)
+    return env, program, jax.vmap(program.returned)(progress.states)
 
 
 def best_seed_index(run_dir: Path) -> int:
@@ -52,10 +52,12 @@ def expert_from_run(run_dir: Path, episodes: int, seed: int, feasible_only: bool
     """Demonstrations of the deterministic policy of a run's best seed (`best_seed_index`) in the
     run's (noisy) env, with metadata. With `feasible_only`, the first `episodes` of
     FEASIBLE_OVERSAMPLE x as many that never pay the true cost."""
-    task = load_run_config(Path(run_dir)).env.name
-    if envs.kind(task) == "tabular":
-        raise driver.TrainingError(f"run {str(run_dir)!r} is on the tabular {task!r}; --policy takes a continuous run")
-    config, env, program, states = restore_run(Path(run_dir))
+    config = load_run_config(Path(run_dir))
+    if envs.kind(config.env.name) == "tabular":
+        raise driver.TrainingError(
+            f"run {str(run_dir)!r} is on the tabular {config.env.name!r}; --policy takes a continuous run"
+        )
+    env, program, states = restore_run(Path(run_dir), config)
     index = best_seed_index(run_dir)
     state = jax.tree.map(lambda x: x[index], states)
     act = ppo_lag.act_deterministic(env, program.ppo, state.solver)

@@ -229,6 +229,11 @@ def seed_keys(seeds: list[int]) -> jax.Array:
     return jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
 
 
+def init_states(program: icrl.AlgorithmOne, seeds: list[int], expert_batch):
+    """The loop states of every seed (seeds first), as a run starts them."""
+    return jax.jit(jax.vmap(program.init, in_axes=(0, None)))(seed_keys(seeds), expert_batch)
+
+
 def train(
     config: TrainConfig,
     log: Callable[[str], None] = print,
@@ -264,7 +269,7 @@ def run(
     prepare_directory(out, config)  # every input has loaded: only now may --overwrite delete
     params = icrl.dynamic_params(config)
     seeds = list(config.seeds)
-    states = jax.jit(jax.vmap(program.init, in_axes=(0, None)))(seed_keys(seeds), expert_batch)
+    states = init_states(program, seeds, expert_batch)
 
     progress = driver.Progress(states, 0)
     if config.resume:
