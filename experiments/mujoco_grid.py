@@ -12,7 +12,6 @@ is missing is reported and skipped.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -20,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 import envs
-from uaicrl_jax.config import ConfigError, override
+from uaicrl_jax.config import ConfigError, assign, override
 from uaicrl_jax.presets import preset
 from uaicrl_jax.runner import plots
 from uaicrl_jax.runner.logging import read_metrics
@@ -74,13 +73,8 @@ def run(args: argparse.Namespace) -> int:
                     print(f"skip {where}: no expert file {expert} (experiments/make_experts.sh)", flush=True)
                     continue
                 start = preset(method, task, noise, seeds=tuple(args.seeds))
-                start = dataclasses.replace(
-                    start,
-                    expert=dataclasses.replace(start.expert, path=str(expert)),
-                    out=str(where),
-                    resume=(where / "config.json").is_file(),
-                )
-                config = override(start, args.set)
+                fields = {"expert.path": str(expert), "out": str(where), "resume": (where / "config.json").is_file()}
+                config = override(assign(start, fields), args.set)
                 print(f"run {where}", flush=True)
                 train(config)
     return 0

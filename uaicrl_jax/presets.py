@@ -72,7 +72,7 @@ def forward_preset(
     """The config a method that learns no cost starts from on continuous `task`: one PPO update per
     iteration (a metrics row and, every `iterations_per_call`, a checkpoint), the authors' number of
     updates, and on a task of TASK_VALUES its Table B.1 solver, DLPO risk-averse (CVaR at the task's level)."""
-    config = method_defaults(method)
+    config = on_task(method, task, noise_std, noise_mode, seeds)
     loop, ppo, solver = dict(FORWARD_LOOP), config.ppo, config.solver
     if task in TASK_VALUES:
         ppo = task_ppo(task)
@@ -81,15 +81,15 @@ def forward_preset(
                      eval_episodes=EVAL_EPISODES.get(task, 10))  # fmt: skip
         if METHODS[method].distributional:  # Table B.1: DLPO-averse
             solver = dataclasses.replace(solver, risk_measure="cvar", risk_level=TASK_VALUES[task]["risk_level"])
-    config = dataclasses.replace(
-        config,
-        env=dataclasses.replace(config.env, name=task, noise_std=noise_std, noise_mode=noise_mode, observation="state"),
-        solver=solver,
-        ppo=ppo,
-        loop=dataclasses.replace(config.loop, **loop),
-        seeds=tuple(seeds),
-    )
+    config = dataclasses.replace(config, solver=solver, ppo=ppo, loop=dataclasses.replace(config.loop, **loop))
     return dataclasses.replace(config, ppo=solver_config(config, METHODS[method]))
+
+
+def on_task(method: str, task: str, noise_std: float, noise_mode: str, seeds: tuple[int, ...]) -> TrainConfig:
+    """The defaults of `method` on continuous `task` (state observations) at its noise, with `seeds`."""
+    config = method_defaults(method)
+    env = dataclasses.replace(config.env, name=task, noise_std=noise_std, noise_mode=noise_mode, observation="state")
+    return dataclasses.replace(config, env=env, seeds=tuple(seeds))
 
 
 def preset(
@@ -130,13 +130,11 @@ def icrl_preset(
     """The config an ICRL-family `method` starts from on continuous `task`: the paper's fixed budget
     (App. B.3; `solver.budget_from=expert` is the alternative), Eq. 8's epistemic term, and on a task
     of ICRL_LOOP its preset (`with_task_preset`)."""
-    config = method_defaults(method)
+    config = on_task(method, task, noise_std, noise_mode, seeds)
     config = dataclasses.replace(
         config,
-        env=dataclasses.replace(config.env, name=task, noise_std=noise_std, noise_mode=noise_mode, observation="state"),
         solver=dataclasses.replace(config.solver, budget_from="fixed"),
         constraint=dataclasses.replace(config.constraint, **EPISTEMIC_TERM),
-        seeds=tuple(seeds),
     )
     return with_task_preset(config, task, noise_std) if task in ICRL_LOOP else config
 

@@ -20,7 +20,6 @@ with the preset of `icrl_preset`.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 import time
@@ -229,7 +228,7 @@ def bench_train(
     physics: str | None, compare_brax: bool, impl: str = "jax",
 ) -> dict[str, Any]:  # fmt: skip
     """Training throughput of `method` with `name`'s preset (and optionally Brax PPO) as a JSON-ready dict."""
-    from uaicrl_jax.config import validate
+    from uaicrl_jax.config import assign, validate
     from uaicrl_jax.presets import preset
     from uaicrl_jax.runner.train import make_env
 
@@ -241,13 +240,7 @@ def bench_train(
             f"--compare-brax steps Brax's PPO on MJX's JAX code, not on --impl {impl}: leave --impl at jax"
         )
     start = preset(method, name, noise_std, seeds=tuple(range(seeds)))
-    config = validate(
-        dataclasses.replace(
-            start,
-            env=dataclasses.replace(start.env, impl=impl, physics=physics),
-            ppo=dataclasses.replace(start.ppo, num_envs=num_envs),
-        )
-    )
+    config = validate(assign(start, {"env.impl": impl, "env.physics": physics, "ppo.num_envs": num_envs}))
     result = {
         "env": name,
         "method": method,

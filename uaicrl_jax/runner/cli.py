@@ -291,11 +291,8 @@ def continuous_expert(args: argparse.Namespace, episodes: int) -> tuple[dict, di
     run_dir = Path(args.policy) if args.policy else out.with_name(out.stem + "-ppo-lag")
     if not args.policy:
         config = preset("ppo-lag", args.env, args.noise, args.noise_mode, seeds=(args.seed,))
-        config = dataclasses.replace(
-            config,
-            env=dataclasses.replace(config.env, physics=args.physics),
-            out=str(run_dir),
-            resume=(run_dir / "config.json").is_file(),
+        config = assign(
+            config, {"env.physics": args.physics, "out": str(run_dir), "resume": (run_dir / "config.json").is_file()}
         )
         print(f"training the PPO-Lag expert in {run_dir} (the preset's budget; pass --policy RUN to reuse a run)")
         train(config)
