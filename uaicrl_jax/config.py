@@ -247,14 +247,10 @@ def check_ranges(config: Any) -> None:
 
 
 def ppo_checks(ppo: PPOConfig) -> list[tuple[bool, str]]:
-    """(allowed, the sentence if not) of the forward solver section's values."""
+    """(allowed, the sentence if not) of the forward solver section's values that `RANGES` does not bound."""
     return [
         (ppo.cost_critic in COST_CRITICS, f"cost_critic {ppo.cost_critic!r} is not one of {', '.join(COST_CRITICS)}"),
         (ppo.multiplier_rule in ("ascent", "pid"), f"multiplier_rule {ppo.multiplier_rule!r} is not ascent or pid"),
-        (0.0 < ppo.gamma < 1.0, f"gamma {ppo.gamma} is outside (0, 1)"),
-        (ppo.learning_rate > 0, f"learning rate {ppo.learning_rate} must be > 0"),
-        (min(ppo.num_envs, ppo.rollout_steps, ppo.epochs, ppo.minibatches) >= 1,
-         "num_envs, rollout_steps, epochs and minibatches must be at least 1"),
         (ppo.minibatches < 1 or (ppo.num_envs * ppo.rollout_steps) % ppo.minibatches == 0,
          f"num_envs x rollout_steps = {ppo.num_envs * ppo.rollout_steps} is not divisible by "
          f"minibatches={ppo.minibatches}"),
