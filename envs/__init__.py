@@ -13,7 +13,7 @@ import inspect
 import os
 from typing import Any, Callable
 
-from envs.core import ConstrainedEnv, ContinuousEnv, State, TabularEnv
+from envs.core import ConstrainedEnv, ContinuousEnv, State, TabularEnv, lane_values, on_lane
 from envs.gridworld import GridMap, Gridworld, MapError, make_gridworld, parse_map
 from envs.mujoco_options import BACKENDS, IMPLS, LINE_SEARCHES, MUJOCO_TASKS, SOLVER_LOOPS, mujoco_options
 from envs.point_wall import PointWall
@@ -67,6 +67,7 @@ class Entry:
     factory: Callable[..., ConstrainedEnv]
     kind: str  # one of KINDS: which solver family runs the task
     options: Callable[[Any], dict[str, Any]]  # a run's env section -> the factory's keyword options
+    lane_options: tuple[str, ...] = ()  # env-section fields that change only the env's `lane_fields`
 
 
 def _make_mujoco(name: str) -> Callable[..., Any]:
@@ -82,9 +83,11 @@ def _make_mujoco(name: str) -> Callable[..., Any]:
 
 
 _REGISTRY: dict[str, Entry] = {
-    "gridworld": Entry(make_gridworld, "tabular", gridworld_options),
+    "gridworld": Entry(make_gridworld, "tabular", gridworld_options, lane_options=("random_rate",)),
     "point-wall": Entry(PointWall, "continuous", no_options),
-} | {name: Entry(_make_mujoco(name), "continuous", mujoco_options) for name in MUJOCO_TASKS}
+} | {
+    name: Entry(_make_mujoco(name), "continuous", mujoco_options, lane_options=("noise_std",)) for name in MUJOCO_TASKS
+}
 
 
 def register(
@@ -92,14 +95,17 @@ def register(
     factory: Callable[..., ConstrainedEnv],
     kind: str = "continuous",
     options: Callable[[Any], dict[str, Any]] = no_options,
+    lane_options: tuple[str, ...] = (),
 ) -> None:
     """Add task `name`: `factory(**options(env_section))` builds it, a `ContinuousEnv` (kind
-    "continuous") or a `TabularEnv` (kind "tabular") whose `name` is `name`."""
+    "continuous") or a `TabularEnv` (kind "tabular") whose `name` is `name`. `lane_options` are the
+    env-section fields that change only the attributes its class lists in `lane_fields` (numbers
+    that lanes of one compiled program may hold apart: `uaicrl sweep`)."""
     if kind not in KINDS:
         raise ValueError(f"kind={kind!r} is not one of {', '.join(KINDS)}")
     if name in _REGISTRY:
         raise ValueError(f"environment {name!r} is already registered")
-    _REGISTRY[name] = Entry(factory, kind, options)
+    _REGISTRY[name] = Entry(factory, kind, options, tuple(lane_options))
 
 
 def names() -> list[str]:
@@ -151,9 +157,11 @@ __all__ = [
     "TabularEnv",
     "is_tabular",
     "kind",
+    "lane_values",
     "make",
     "make_gridworld",
     "names",
+    "on_lane",
     "options_for",
     "parse_map",
     "register",

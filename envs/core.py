@@ -9,6 +9,7 @@ the true constraint cost in `info["cost"]`, the time-limit flag in
 
 from __future__ import annotations
 
+import copy
 from typing import Any, Protocol
 
 import jax
@@ -73,6 +74,20 @@ class ConstrainedEnv(Protocol):
     def constraint_inputs(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> tuple[jax.Array, jax.Array]:
         """(state features, action features) of steps: what a constraint model sees."""
         ...
+
+
+def lane_values(env: Any) -> dict[str, jax.Array]:
+    """The numbers of `env` that may differ between the lanes of one compiled program: the attributes
+    its class names in `lane_fields` (used only in traced arithmetic; their shapes fixed by the rest)."""
+    return {name: jnp.asarray(getattr(env, name)) for name in getattr(env, "lane_fields", ())}
+
+
+def on_lane(env: Any, values: dict[str, jax.Array]) -> Any:
+    """A copy of `env` holding one lane's `lane_values` (traced inside a vmap over lanes)."""
+    lane = copy.copy(env)
+    for name, value in values.items():
+        object.__setattr__(lane, name, value)
+    return lane
 
 
 class ContinuousEnv(ConstrainedEnv, Protocol):

@@ -164,6 +164,7 @@ class Gridworld:
     horizon: int = 50
     observation: str = "coords"
     name: str = "gridworld"
+    lane_fields = ("next_probs",)  # what `random_rate` changes (`envs.core.lane_values`)
 
     def __post_init__(self) -> None:
         if self.observation not in ("coords", "onehot"):

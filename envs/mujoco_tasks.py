@@ -191,6 +191,8 @@ def true_cost(obs: jax.Array, wall: float, wall_in_front: bool) -> jax.Array:
 class MujocoTask:
     """One constrained MuJoCo task stepped by MJX; build it with `make_mujoco_task`."""
 
+    lane_fields = ("noise_std",)  # a number of the step only (`envs.core.lane_values`)
+
     name: str
     noise_std: float
     noise_mode: str

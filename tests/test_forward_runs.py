@@ -55,13 +55,9 @@ def test_train_writes_results_metrics_checkpoints_and_plots(tmp_path, method, ca
 def test_a_method_means_the_same_solver_on_a_task_with_or_without_a_preset(task):
     """ppo keeps its multiplier at 0, dlpo has the quantile critic, ppo-lag and pi-lag are one method:
     the method decides, not the task's preset (point-wall has none)."""
-    import envs
     from uaicrl_jax import programs
 
-    env = envs.make(task)
-    solver = {
-        method: programs.resolved(preset(method, task), env).ppo for method in ("ppo", "ppo-lag", "pi-lag", "dlpo")
-    }
+    solver = {method: programs.resolved(preset(method, task)).ppo for method in ("ppo", "ppo-lag", "pi-lag", "dlpo")}
     assert solver["ppo"].multiplier_init == solver["ppo"].multiplier_lr == 0.0
     assert solver["ppo-lag"].multiplier_lr > 0 and solver["ppo-lag"] == solver["pi-lag"]
     assert solver["dlpo"].cost_critic == "spline" and solver["ppo-lag"].cost_critic == "scalar"

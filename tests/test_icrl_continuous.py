@@ -66,6 +66,35 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
 
 
 @POINT_WALL_EXPERT
+def test_point_wall_demonstrations_are_lanes_of_one_program(expert_file, tmp_path):
+    """Two cells of a sweep that differ in their expert file train as the lanes of one program; the
+    second (whose demonstrations are not the program's first) gets the results it gets alone."""
+    from tests.tiny_runs import assert_same_results
+    from uaicrl_jax.runner import sweep
+    from uaicrl_jax.runner.train import train
+
+    other = tmp_path / "expert1.npz"
+    argv = ["expert", "--env", "point-wall", "--policy", str(expert_file.parent / "run"), "--episodes", "4",
+            "--seed", "1", "--out", str(other)]  # fmt: skip
+    assert main(argv) == 0
+    spec = tmp_path / "experts.toml"
+    fixed = dict(pair.split("=") for pair in (TINY_PPO + TINY_LOOP)[1::2])
+    spec.write_text(
+        '[fixed]\n"env.name" = "point-wall"\nmethod = "icrl"\nseeds = [0, 1]\n"loop.iterations" = 2\n'
+        + "".join(f'"{field}" = {value}\n' for field, value in fixed.items())
+        + f'[axes]\n"expert.path" = {json.dumps([str(expert_file), str(other)])}\n'
+    )
+    out = tmp_path / "grid"
+    grid = sweep.cells(sweep.load_spec(spec))
+    assert len(sweep.groups_of(grid, [sweep.cell_config(c, out) for c in grid])) == 1
+    assert main(["sweep", str(spec), "--out", str(out)]) == 0
+    grouped = json.loads((out / "cells" / grid[1].name / "results.json").read_text())
+    assert_same_results(grouped, train(sweep.cell_config(grid[1], tmp_path / "alone"), log=lambda _: None))
+    first, second = (json.loads((out / "cells" / c.name / "config.json").read_text()) for c in grid)
+    assert first["inputs"]["expert"]["sha256"] != second["inputs"]["expert"]["sha256"]
+
+
+@POINT_WALL_EXPERT
 def test_the_expert_budget_lets_the_continuous_multiplier_fall(expert_file, tmp_path):
     """The paper's budget 1e-8 against a sigmoid cost: every dual step rises. With the expert budget
     the multiplier moves on the nominal cost against the demonstrations' and can fall."""
@@ -108,9 +137,9 @@ def test_the_recorded_forward_solver_is_the_one_the_program_runs(task):
 
     env = envs.make(task)
     for method in METHODS:
-        config = programs.resolved(icrl_preset(method, task, 0.1), env)
+        config = programs.resolved(icrl_preset(method, task, 0.1))
         assert programs.build(config, env).ppo == config.ppo
-        assert to_dict(programs.resolved(config, env)) == to_dict(config)
+        assert to_dict(programs.resolved(config)) == to_dict(config)
         expected = ("cvar", TASK_VALUES[task]["risk_level"]) if method in ("uaicrl", "uaicrl-nda") else None
         if expected:
             assert (config.ppo.risk_measure, config.ppo.risk_level) == expected
@@ -188,7 +217,7 @@ def test_uaicrl_program_lowers_on_each_contact_task(task, tmp_path):
     args = cli.build_parser().parse_args(["train", "--env", task, "--expert", str(expert_file), *TINY_UAICRL])
     config = cli.train_config(args)
     env = train.make_env(config)
-    config = programs.resolved(config, env)
+    config = programs.resolved(config)
     arrays, _, _ = experts.load_or_make(env, config.expert.path, config.expert.episodes, config.expert.seed)
     expert, program = experts.to_batch(env, arrays), train.build_program(config, env, arrays)
     params = icrl.dynamic_params(config)

@@ -1,5 +1,7 @@
-"""The tiny Gridworld runs that tests/test_train.py and tests/test_faults.py train, and the fastest
-`uaicrl train` flags."""
+"""The tiny Gridworld runs that tests/test_train.py and tests/test_faults.py train, the fastest
+`uaicrl train` flags, and the comparison of two runs' results."""
+
+import numpy as np
 
 from uaicrl_jax.config import method_config
 
@@ -26,3 +28,12 @@ def tiny(out, *extra, method="icrl"):
 
 def quiet(_):
     """A `log` that prints nothing."""
+
+
+def assert_same_results(grouped: dict, alone: dict) -> None:
+    """Every per-seed number of `grouped` is `alone`'s to float32 rounding (a trajectory that went
+    another way moves an episode statistic by far more)."""
+    for mine, theirs in zip(grouped["per_seed"], alone["per_seed"], strict=True):
+        assert mine.keys() == theirs.keys()
+        for name, value in theirs.items():
+            np.testing.assert_allclose(mine[name], value, rtol=1e-5, atol=1e-6, err_msg=name)

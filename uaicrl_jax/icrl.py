@@ -147,6 +147,11 @@ class AlgorithmOne:
         return self
 
     @property
+    def holds_demonstrations(self) -> bool:
+        """Whether `with_expert` put the demonstrations into the program (not only its inputs)."""
+        return False
+
+    @property
     def samples(self) -> bool:
         """Whether an iteration samples nominal episodes after its forward step (no: a program that
         runs its forward solver alone)."""
@@ -242,13 +247,13 @@ class AlgorithmOne:
         """The dynamic parameters the forward step solves with: as configured."""
         return params
 
+    def iterations(self, state: LoopState, params: DynamicParams, expert: ConstraintBatch, length: int):
+        """(state, metrics (length,)): `length` iterations of one seed."""
+        return jax.lax.scan(lambda s, _: self.iteration(s, params, expert), state, None, length=length)
+
     def chunk(self, length: int) -> Callable:
         """(states, params, expert) -> (states, metrics (seeds, length)): `length` iterations, seeds vmapped."""
-
-        def run_one(state, params, expert):
-            return jax.lax.scan(lambda s, _: self.iteration(s, params, expert), state, None, length=length)
-
-        return jax.vmap(run_one, in_axes=(0, None, None))
+        return jax.vmap(lambda state, params, expert: self.iterations(state, params, expert, length), (0, None, None))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -51,6 +51,11 @@ class ContinuousProgram(AlgorithmOne):
         ftg = self.ftg and self.ftg.standardised_by(jnp.asarray(arrays["observations"]))
         return dataclasses.replace(self, ftg=ftg, expert_trajectories=Trajectories(*experts.padded(self.env, arrays)))
 
+    @property
+    def holds_demonstrations(self) -> bool:
+        """FTG's expert flow is fitted to the demonstrations that `with_expert` stored."""
+        return self.ftg is not None
+
     def step_cost(self, constraint_params: Any, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """The cost the policy pays for a step: the learned model's, or none."""
         if self.method.cost_source == "none":

@@ -2,7 +2,7 @@
 `icrl.Program`, `icrl_continuous.ContinuousProgram`), with the method's constraint model (from the
 `constraints` registry) and FTG.
 
-    build(config, env) -> program        resolved(config, env) -> the config as the program runs it
+    build(config, env) -> program        resolved(config) -> the config as the program runs it
 """
 
 from __future__ import annotations
@@ -41,12 +41,12 @@ def flow_settings(f: FTGConfig) -> dict:
     return dict(hidden=tuple(f.hidden), learning_rate=f.learning_rate, eps=f.eps, reward_scale=f.reward_scale)
 
 
-def resolved(config: TrainConfig, env) -> TrainConfig:
+def resolved(config: TrainConfig) -> TrainConfig:
     """The config as the program runs it, which config.json records: on a continuous task its `ppo`
     section becomes the forward solver the method derives from it (`icrl_continuous.solver_config`:
     critic, risk from the `solver` section, multiplier rule), and the run returns its last iteration
     (`loop.selection` is the Gridworld's). Applying it twice changes nothing."""
-    if envs.is_tabular(env):
+    if envs.kind(config.env.name) == "tabular":
         return config
     loop = dataclasses.replace(config.loop, selection="last")
     return dataclasses.replace(config, ppo=solver_config(config, icrl.METHODS[config.method]), loop=loop)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import itertools
 import json
 import os
@@ -166,46 +167,93 @@ class Lock:
         self.path.unlink(missing_ok=True)
 
 
-def run_sweep(spec: Spec, out: Path, dry_run: bool = False, log: Callable[[str], None] = print) -> int:
-    """Run (or with `dry_run`, list) every cell of `spec` under `out`; the exit status: 0 when every
-    cell is done, PARTIAL_EXIT when some cell stopped early or another launcher holds it."""
-    from uaicrl_jax.runner.train import train
+@dataclasses.dataclass(frozen=True)
+class Group:
+    """Cells of one compile signature (`lanes.signature`): one program, their seeds side by side."""
 
+    name: str  # its lock, and its folder under DIR/groups when it holds several cells
+    members: tuple[int, ...]  # indices into the sweep's cells
+
+
+def groups_of(grid: list[Cell], configs: list[TrainConfig]) -> list[Group]:
+    """The cells grouped by compile signature, in the order of each group's first cell; a group of
+    one cell is named by it, a larger one by its method, env and signature's digest."""
+    from uaicrl_jax.runner.lanes import signature
+
+    found: dict[str, list[int]] = {}
+    for index, config in enumerate(configs):
+        found.setdefault(signature(config), []).append(index)
+    named = []
+    for key, members in found.items():
+        first = configs[members[0]]
+        digest = hashlib.sha256(key.encode()).hexdigest()[:10]
+        name = grid[members[0]].name if len(members) == 1 else f"{first.method}-{first.env.name}-{digest}"
+        named.append(Group(name, tuple(members)))
+    return named
+
+
+def run_sweep(spec: Spec, out: Path, dry_run: bool = False, log: Callable[[str], None] = print) -> int:
+    """Run (or with `dry_run`, list) every cell of `spec` under `out`, group by group; the exit
+    status: 0 when every cell is done, PARTIAL_EXIT when some cell stopped early or another
+    launcher holds its group."""
     grid = cells(spec)
     configs = [validate(cell_config(cell, out)) for cell in grid]  # every cell checked before anything runs
+    groups = groups_of(grid, configs)
     if dry_run:
-        for cell, config in zip(grid, configs):
-            log(f"{state_of(Path(config.out)):>8}  {cell.name}  ({config.method} on {config.env.name}, "
-                f"seeds {','.join(map(str, config.seeds))})")  # fmt: skip
-        log(f"{len(grid)} cells, {len(grid)} compiled programs (one per cell)")
+        for number, group in enumerate(groups, 1):
+            first = configs[group.members[0]]
+            lanes = sum(len(configs[i].seeds) for i in group.members)
+            log(f"program {number}: {first.method} on {first.env.name}, {len(group.members)} cells, {lanes} lanes")
+            for i in group.members:
+                seeds = ",".join(map(str, configs[i].seeds))
+                log(f"{state_of(Path(configs[i].out)):>8}  {grid[i].name}  (seeds {seeds})")
+        log(f"{len(grid)} cells, {len(groups)} compiled programs")
         return 0
     out.mkdir(parents=True, exist_ok=True)
     unfinished = 0
-    for cell, config in zip(grid, configs):
-        run_dir, lock = Path(config.out), Lock(out / "locks" / f"{cell.name}.lock")
-        if state_of(run_dir) == "done":
-            log(f"skip {cell.name}: done")
+    for group in groups:
+        members = [(grid[i], configs[i]) for i in group.members]
+        if all(state_of(Path(config.out)) == "done" for _, config in members):
+            log(f"skip {group.name}: done")
             continue
+        lock = Lock(out / "locks" / f"{group.name}.lock")
         holder = lock.acquire()
         if holder is not None:
-            log(f"skip {cell.name}: {holder} is running it")
+            log(f"skip {group.name}: {holder} is running it")
             unfinished += 1
             continue
         try:
-            resume = state_of(run_dir) != "new"
-            log(f"{'resume' if resume else 'run'} {cell.name}")
-            results = train(dataclasses.replace(config, resume=resume), log)
+            results = run_group(group, members, out, log)
         finally:
             lock.release()
-        if results["stopped_early"]:
+        if any(r["stopped_early"] for r in results):
             unfinished += 1
-            if results.get("stop_reason") == "sigterm":
-                log(f"stopping the sweep after {cell.name}: SIGTERM received")
+            if any(r.get("stop_reason") == "sigterm" for r in results):
+                log(f"stopping the sweep after {group.name}: SIGTERM received")
                 break
     write_results_csv(out, grid, configs)
     if unfinished:
-        log(f"{unfinished} cells not finished; run the sweep again to continue them (exit {PARTIAL_EXIT})")
+        log(f"{unfinished} groups not finished; run the sweep again to continue them (exit {PARTIAL_EXIT})")
     return PARTIAL_EXIT if unfinished else 0
+
+
+def run_group(
+    group: Group, members: list[tuple[Cell, TrainConfig]], out: Path, log: Callable[[str], None]
+) -> list[dict]:
+    """Run one group: a single cell as `uaicrl train` runs it, several as the lanes of one program
+    (`lanes.run_lanes`); each resumed where it was started."""
+    from uaicrl_jax.runner.lanes import run_lanes
+    from uaicrl_jax.runner.train import train
+
+    configs = [dataclasses.replace(c, resume=state_of(Path(c.out)) != "new") for _, c in members]
+    names = ", ".join(cell.name for cell, _ in members)
+    log(
+        f"{'resume' if any(c.resume for c in configs) else 'run'} {group.name}"
+        + (f" ({names})" if len(members) > 1 else "")
+    )
+    if len(configs) == 1:
+        return [train(configs[0], log)]
+    return run_lanes(configs, out / "groups" / group.name, log)
 
 
 def result_rows(grid: list[Cell], configs: list[TrainConfig]) -> Iterator[dict[str, Any]]:

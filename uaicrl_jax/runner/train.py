@@ -18,7 +18,7 @@ import subprocess
 from datetime import datetime
 from importlib import metadata
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -249,25 +249,11 @@ def run(
     on_chunk: Callable[[int, dict], None] | None = None,
 ) -> tuple[dict, icrl.Program, icrl.LoopState]:
     """`train`, also returning the compiled program's description and the final states (seeds first)."""
-    validate(config)
-    env = make_env(config)
-    config = programs.resolved(config, env)
-    out = Path(config.out) if config.out else default_out(config)
-    config = dataclasses.replace(config, out=str(out))
-    prepare_directory(out, config, check_only=True)
-    inputs = input_digests(map=config.env.map_file)
-    if config.resume:  # the map first: the demonstrations are checked against it
-        check_inputs(out, inputs)
-
-    expert_arrays, expert_meta, expert_path = load_demonstrations(config, env)
-    expert_input = input_digests(expert=expert_path)
-    if config.resume:
-        check_inputs(out, expert_input)
-    inputs |= expert_input
-    expert_batch = expert_batch_of(env, expert_arrays)
-    program = build_program(config, env, expert_arrays)
+    loaded = load_inputs(config)
+    config, out = loaded.config, Path(loaded.config.out)
+    program = build_program(config, loaded.env, loaded.expert_arrays)
     prepare_directory(out, config)  # every input has loaded: only now may --overwrite delete
-    params = icrl.dynamic_params(config)
+    expert_batch = expert_batch_of(loaded.env, loaded.expert_arrays)
     seeds = list(config.seeds)
     states = init_states(program, seeds, expert_batch)
 
@@ -275,14 +261,70 @@ def run(
     if config.resume:
         progress = driver.resume_from(out, states, log)
         log(f"resuming {out} at iteration {progress.done}")
-    run_record = {"config": to_dict(config), "versions": versions(), "inputs": inputs}
-    if expert_path is not None:
-        run_record["expert"] = {"path": str(expert_path), **expert_meta}
-    write_json(out / "config.json", run_record)
+    write_json(out / "config.json", run_record(loaded))
     progress = driver.run_chunks(
-        program.chunk, progress, (params, expert_batch), config.loop.iterations, config.loop.iterations_per_call,
-        out, seeds, progress_line, log, on_chunk, max_seconds=config.loop.max_seconds,
+        program.chunk, progress, (icrl.dynamic_params(config), expert_batch), config.loop.iterations,
+        config.loop.iterations_per_call, out, seeds, progress_line, log, on_chunk, max_seconds=config.loop.max_seconds,
     )  # fmt: skip
+    results, states = finish(loaded, program, progress, log)
+    return results, program, states
+
+
+@dataclasses.dataclass
+class Inputs:
+    """A run's config as the program runs it (its `out` set) and everything it reads, loaded."""
+
+    config: TrainConfig
+    env: Any
+    expert_arrays: dict[str, np.ndarray] | None
+    expert_meta: dict
+    expert_path: Path | None
+    inputs: dict[str, dict[str, str]]  # digests of the input files (`input_digests`)
+
+
+def load_inputs(config: TrainConfig) -> Inputs:
+    """Check the config and the run directory, build the env and load the demonstrations; a resumed
+    run's input files must be the ones it started with. Nothing is written."""
+    validate(config)
+    env = make_env(config)
+    config = programs.resolved(config)
+    out = Path(config.out) if config.out else default_out(config)
+    config = dataclasses.replace(config, out=str(out))
+    prepare_directory(out, config, check_only=True)
+    inputs = input_digests(map=config.env.map_file)
+    if config.resume:  # the map first: the demonstrations are checked against it
+        check_inputs(out, inputs)
+    expert_arrays, expert_meta, expert_path = load_demonstrations(config, env)
+    expert_input = input_digests(expert=expert_path)
+    if config.resume:
+        check_inputs(out, expert_input)
+    return Inputs(config, env, expert_arrays, expert_meta, expert_path, inputs | expert_input)
+
+
+def run_record(run: Inputs) -> dict:
+    """config.json: the resolved config, the versions, the input files' digests and the expert's metadata."""
+    record = {"config": to_dict(run.config), "versions": versions(), "inputs": run.inputs}
+    if run.expert_path is not None:
+        record["expert"] = {"path": str(run.expert_path), **run.expert_meta}
+    return record
+
+
+def finish(
+    run: Inputs,
+    program: icrl.AlgorithmOne,
+    progress: driver.Progress,
+    log: Callable[[str], None],
+    timing: dict | None = None,
+) -> tuple[dict, icrl.LoopState]:
+    """Evaluate the trained states (`progress.states`, seeds first): the returned iteration re-solved
+    where the method does so, then results.json, timing.json (with `timing` added) and the plots.
+    Returns the results and the evaluated states."""
+    config, env, out = run.config, run.env, Path(run.config.out)
+    expert_batch, params, seeds = (
+        expert_batch_of(env, run.expert_arrays),
+        icrl.dynamic_params(config),
+        list(config.seeds),
+    )
     last_states = jax.vmap(program.returned)(progress.states)
 
     def solve_last(state, expert):
@@ -298,10 +340,10 @@ def run(
         "stop_reason": progress.stop_reason,
     }
     write_json(out / "results.json", results)
-    write_json(out / "timing.json", progress.timing())
-    write_plots(program, states, config, env, expert_arrays, out)
+    write_json(out / "timing.json", progress.timing() | (timing or {}))
+    write_plots(program, states, config, env, run.expert_arrays, out)
     log(summary_table(results, progress.timing(), out))
-    return results, program, states
+    return results, states
 
 
 def evaluation_keys(seeds: list[int]) -> jax.Array:

@@ -1,0 +1,53 @@
+"""Cells of a sweep that differ only in numbers (the Gridworld's p_s, budgets) train as the lanes of
+one compiled program, and each cell's results are those of the cell trained alone (to float32
+rounding: the lanes' arithmetic is batched differently). Demonstrations as lanes on point-wall:
+tests/test_icrl_continuous.py."""
+
+from __future__ import annotations
+
+import json
+
+from tests.tiny_runs import assert_same_results
+from uaicrl_jax.config import assign
+from uaicrl_jax.runner import lanes, sweep
+from uaicrl_jax.runner.cli import main
+from uaicrl_jax.runner.train import train
+
+TINY = """seeds = [0, 1]
+"loop.iterations" = 4
+"loop.iterations_per_call" = 2
+"loop.nominal_episodes" = 6
+"loop.eval_episodes" = 20
+"constraint.backward_iters" = 3
+"solver.iterations" = 3
+"expert.episodes" = 5
+"""
+
+
+def test_gridworld_noise_levels_and_budgets_share_one_program(tmp_path, capsys):
+    spec = tmp_path / "lanes.toml"
+    spec.write_text(
+        f'combine = "zip"\n[fixed]\n{TINY}method = "icrl"\n"loop.max_seconds" = 1e-9\n'
+        '[axes]\n"env.random_rate" = [0.01, 0.05]\n"solver.budget" = [0.0, 0.1]\n'
+    )
+    grid = sweep.cells(sweep.load_spec(spec))
+    configs = [sweep.cell_config(cell, tmp_path / "grid") for cell in grid]
+    assert len({lanes.signature(c) for c in configs}) == 1
+    changed = sweep.cell_config(sweep.Cell("other", grid[0].values | {"constraint.hidden": [8]}), tmp_path)
+    assert lanes.signature(changed) != lanes.signature(configs[0])  # a shape splits the program
+    out = tmp_path / "grid"
+    assert main(["sweep", str(spec), "--out", str(out), "--dry-run"]) == 0
+    listed = capsys.readouterr().out
+    assert "program 1: icrl on gridworld, 2 cells, 4 lanes" in listed and "2 cells, 1 compiled programs" in listed
+    # stopped after its first chunk, the group resumes from its checkpoint on the next launch
+    assert main(["sweep", str(spec), "--out", str(out)]) == sweep.PARTIAL_EXIT
+    assert {json.loads((out / "cells" / c.name / "results.json").read_text())["iterations"] for c in grid} == {2}
+    assert main(["sweep", str(spec), "--out", str(out)]) == 0
+    assert "resuming the 2 runs" in capsys.readouterr().out
+    last = grid[-1]  # p_s 0.05, budget 0.1: both differ from the group's first cell
+    grouped = json.loads((out / "cells" / last.name / "results.json").read_text())
+    assert grouped["iterations"] == 4 and grouped["options"]["random_rate"] == 0.05
+    alone = train(assign(sweep.cell_config(last, tmp_path / "alone"), {"loop.max_seconds": 0.0}), log=lambda _: None)
+    assert_same_results(grouped, alone)
+    rows = (out / "cells" / last.name / "metrics.csv").read_text().splitlines()
+    assert [row.split(",")[:2] for row in rows[1:]] == [[str(i), s] for i in range(1, 5) for s in ("0", "1")]

@@ -1,0 +1,190 @@
+"""Runs whose configs differ only in numbers, trained as the lanes of one compiled program.
+
+Two runs share a program when their `signature`s agree: the resolved config without `LANE_FIELDS`
+and without the env's lane options (`envs.Entry.lane_options`, e.g. the Gridworld's `random_rate`,
+a MuJoCo task's `noise_std`). Every (run, seed) is then one lane of a vmapped axis that carries its
+own seed key, dynamic parameters (`icrl.DynamicParams`), demonstrations and env numbers
+(`envs.core.lane_values`); runs whose arrays differ in shape, or whose program holds its
+demonstrations (continuous FTG's expert flow) and whose demonstrations differ, split
+(`layout_key`). The lanes train in one folder (checkpoints, metrics of every lane, timing, resumable
+as a run is); then each run is evaluated with its own program and written into its own run
+directory as `uaicrl train` writes it.
+
+    signature(config) -> str
+    run_lanes(configs, group_dir, log) -> [results of each config]
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+from pathlib import Path
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from uaicrl_jax import icrl, programs
+from uaicrl_jax.config import TrainConfig, to_dict
+from uaicrl_jax.runner import driver, train
+from uaicrl_jax.runner.logging import progress_line, write_json
+
+# The config fields that only feed a lane's numbers: its seeds, its demonstrations, the dynamic
+# parameters (`icrl.dynamic_params`), and where it writes.
+LANE_FIELDS = (
+    "seeds", "out", "resume", "overwrite", "expert.path", "expert.seed",
+    "solver.gamma", "solver.temperature", "solver.budget", "solver.lagrange_lr", "solver.lagrange_max",
+    "solver.risk_level", "constraint.lr_decay",
+)  # fmt: skip
+
+
+def lane_fields(config: TrainConfig) -> tuple[str, ...]:
+    """`LANE_FIELDS` and the env section's fields that change only the env's lane numbers."""
+    return LANE_FIELDS + tuple(f"env.{name}" for name in envs.entry(config.env.name).lane_options)
+
+
+def signature(config: TrainConfig) -> str:
+    """What must agree for two runs to share a compiled program: the config as the program runs it
+    (`programs.resolved`), less its lane fields (JSON)."""
+    data = to_dict(programs.resolved(config))
+    for field in lane_fields(config):
+        section, _, name = field.rpartition(".")
+        (data[section] if section else data).pop(name)
+    return json.dumps(data, sort_keys=True)
+
+
+def layout_key(run: train.Inputs, program: icrl.AlgorithmOne) -> str:
+    """What else must agree between the lanes of one program: the shapes of the demonstrations and
+    the env numbers, and the demonstrations themselves where the program holds them."""
+    batch = train.expert_batch_of(run.env, run.expert_arrays)
+    shapes = [np.shape(leaf) for leaf in jax.tree.leaves((batch, envs.lane_values(run.env)))]
+    held = run.inputs.get("expert", {}).get("sha256") if program.holds_demonstrations else None
+    return json.dumps([shapes, held], default=str)
+
+
+def layouts(configs: list[TrainConfig], log: Callable[[str], None] = print) -> list[list[train.Inputs]]:
+    """The runs' inputs, loaded (every one refused before anything trains), in groups of one layout."""
+    runs = [train.load_inputs(config) for config in configs]
+    groups: dict[str, list[train.Inputs]] = {}
+    for run in runs:
+        groups.setdefault(layout_key(run, programs.build(run.config, run.env)), []).append(run)
+    return list(groups.values())
+
+
+def stacked(trees: list) -> object:
+    """The trees (one per lane, of one structure) stacked leaf by leaf along a new first axis."""
+    return jax.tree.map(lambda *leaves: jnp.stack([jnp.asarray(leaf) for leaf in leaves]), *trees)
+
+
+@dataclasses.dataclass
+class Lanes:
+    """The lane axis of a group of runs: (run, seed) pairs, runs in order, seeds within each."""
+
+    runs: list[train.Inputs]
+
+    @property
+    def owners(self) -> list[int]:
+        """(lanes,) which run each lane belongs to."""
+        return [i for i, run in enumerate(self.runs) for _ in run.config.seeds]
+
+    @property
+    def seeds(self) -> list[int]:
+        return [seed for run in self.runs for seed in run.config.seeds]
+
+    def of(self, index: int) -> np.ndarray:
+        """The lane indices of run `index`."""
+        return np.flatnonzero(np.asarray(self.owners) == index)
+
+    def per_lane(self, value_of: Callable[[train.Inputs], object]) -> object:
+        """`value_of(run)` for each lane's run, stacked."""
+        values = [value_of(run) for run in self.runs]
+        return stacked([values[i] for i in self.owners])
+
+
+def program_on_lane(run: train.Inputs) -> Callable[[dict], icrl.AlgorithmOne]:
+    """The program of `run`'s config on the env numbers of a lane (traced inside the vmap)."""
+    return lambda env_values: train.build_program(run.config, envs.on_lane(run.env, env_values), run.expert_arrays)
+
+
+def lane_chunk(program_of: Callable[[dict], icrl.AlgorithmOne]) -> Callable[[int], Callable]:
+    """make_chunk(length)(states, params, experts, env_values) -> (states, metrics (lanes, length))."""
+
+    def make_chunk(length: int) -> Callable:
+        def one_lane(state, params, expert, env_values):
+            return program_of(env_values).iterations(state, params, expert, length)
+
+        return jax.vmap(one_lane)
+
+    return make_chunk
+
+
+def run_lanes(configs: list[TrainConfig], group_dir: Path, log: Callable[[str], None] = print) -> list[dict]:
+    """Train the runs of `configs` (of one `signature`) as the lanes of one program per layout in
+    `group_dir` (resumed where it holds a checkpoint of the same runs), then write each run's
+    directory; returns each run's results, in order."""
+    by_name = {}
+    for index, runs in enumerate(layouts(configs, log)):
+        folder = group_dir if index == 0 else group_dir.with_name(f"{group_dir.name}-{index}")
+        for run, results in zip(runs, train_lanes(Lanes(runs), folder, log)):
+            by_name[run.config.out] = results
+    return [by_name[str(config.out)] for config in configs]
+
+
+def group_record(lanes: Lanes) -> dict:
+    return {"runs": [run.config.out for run in lanes.runs], "seeds": lanes.seeds, "versions": train.versions()}
+
+
+def train_lanes(lanes: Lanes, folder: Path, log: Callable[[str], None]) -> list[dict]:
+    """One compiled program for every lane; each run's directory written as `uaicrl train` writes it."""
+    first, loop = lanes.runs[0], lanes.runs[0].config.loop
+    program_of = program_on_lane(first)
+    params = lanes.per_lane(lambda run: icrl.dynamic_params(run.config))
+    experts = lanes.per_lane(lambda run: train.expert_batch_of(run.env, run.expert_arrays))
+    env_values = lanes.per_lane(lambda run: envs.lane_values(run.env))
+    init = jax.vmap(lambda key, expert, values: program_of(values).init(key, expert))
+    states = jax.jit(init)(train.seed_keys(lanes.seeds), experts, env_values)
+
+    record = group_record(lanes)
+    resume = (folder / "group.json").is_file()
+    if resume and json.loads((folder / "group.json").read_text())["runs"] != record["runs"]:
+        raise driver.TrainingError(f"{str(folder)!r} trained other runs; remove it to start this group again")
+    folder.mkdir(parents=True, exist_ok=True)
+    for run in lanes.runs:
+        train.prepare_directory(Path(run.config.out), run.config)
+        write_json(Path(run.config.out) / "config.json", train.run_record(run))
+    progress = driver.resume_from(folder, states, log) if resume else driver.Progress(states, 0)
+    if resume:
+        log(f"resuming the {len(lanes.runs)} runs of {folder} at iteration {progress.done}")
+    write_json(folder / "group.json", record)
+    log(f"{len(lanes.runs)} runs x their seeds = {len(lanes.seeds)} lanes of one program in {folder}")
+    progress = driver.run_chunks(
+        lane_chunk(program_of), progress, (params, experts, env_values), loop.iterations, loop.iterations_per_call,
+        folder, list(range(len(lanes.seeds))), progress_line, log, max_seconds=loop.max_seconds,
+    )  # fmt: skip
+    results = []
+    for index, run in enumerate(lanes.runs):
+        mine = lanes.of(index)
+        run_progress = dataclasses.replace(progress, states=lane_slice(progress.states, mine))
+        split_metrics(folder / "metrics.csv", Path(run.config.out) / "metrics.csv", mine, run.config.seeds)
+        program = train.build_program(run.config, run.env, run.expert_arrays)
+        results.append(train.finish(run, program, run_progress, log, timing={"lanes_of": str(folder)})[0])
+    return results
+
+
+def lane_slice(tree, lanes: np.ndarray):
+    """The leaves of `tree` at `lanes` along their first axis."""
+    return jax.tree.map(lambda leaf: leaf[lanes], tree)
+
+
+def split_metrics(source: Path, target: Path, lanes: np.ndarray, seeds: tuple[int, ...]) -> None:
+    """The rows of `lanes` in the group's metrics.csv, as a run's metrics.csv (lane -> its seed)."""
+    seed_of = {str(lane): str(seed) for lane, seed in zip(lanes, seeds)}
+    with source.open() as file:
+        rows = list(csv.reader(file))
+    with target.open("w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(rows[0])
+        writer.writerows([row[0], seed_of[row[1]], *row[2:]] for row in rows[1:] if row[1] in seed_of)
