@@ -67,10 +67,11 @@ def test_generated_trajectories_are_new_and_valid(fitted):
 
 
 def test_standardised_inputs_and_clipped_actions():
-    """The network sees (obs - mean) / std of the observations given; actions outside the box count
-    as the box's edge, as the environment applies them."""
+    """The network sees (obs - mean) / std of the valid steps' observations (a padded step, mask 0,
+    counts for nothing); actions outside the box count as the box's edge, as the environment applies them."""
     obs = jnp.array([[0.0, 10.0], [2.0, 30.0]])
-    ftg = TOY_FTG.standardised_by(obs)
+    padded = jnp.array([[0.0, 10.0], [2.0, 30.0], [50.0, -7.0]])
+    ftg = TOY_FTG.standardised_by(padded, jnp.array([1.0, 1.0, 0.0]))
     np.testing.assert_allclose(ftg.obs_shift, [1.0, 20.0])
     np.testing.assert_allclose(ftg.obs_scale, [1.0, 10.0])
     params, _ = ftg.init(jax.random.PRNGKey(0))

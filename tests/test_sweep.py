@@ -38,6 +38,8 @@ def test_cells_are_the_product_or_the_zip_of_the_axes(tmp_path):
     zipped = sweep.cells(sweep.load_spec(write_spec(tmp_path / "z.toml", axes, combine="zip")))
     assert [c.values["env.random_rate"] for c in zipped] == [0.01, 0.05] and zipped[1].values["seeds"] == [0, 1]
     config = sweep.cell_config(zipped[1], tmp_path / "grid")
+    named = sweep.Cell("c", zipped[1].values | {"expert.path": "experts/{method}-{env.random_rate}.npz"})
+    assert sweep.cell_config(named, tmp_path).expert.path == "experts/uaicrl-0.05.npz"  # a text value names fields
     assert (config.method, config.env.random_rate, config.seeds, config.loop.iterations) == ("uaicrl", 0.05, (0, 1), 4)
     assert config.out == str(tmp_path / "grid" / "cells" / "method=uaicrl,random_rate=0.05")
 
@@ -87,6 +89,7 @@ def test_a_held_cell_is_skipped_and_a_cell_stopped_early_is_partial(tmp_path, ca
         ('[axis]\nmethod = ["icrl"]\n', "has no key 'axis'"),
         ('[fixed.loop]\niterations = 2\n[axes]\nmethod = ["icrl"]\n', "'loop' in"),
         ("[axes\n", "is not a readable TOML file"),
+        ('[fixed]\n"expert.path" = "e/{env.bogus}.npz"\n[axes]\nmethod = ["icrl"]\n', "{env.bogus} names no field"),
     ],
 )
 def test_a_bad_spec_gets_one_sentence_before_anything_runs(tmp_path, capsys, text, message):

@@ -142,14 +142,18 @@ class AlgorithmOne:
 
     def with_expert(self, arrays: dict) -> "AlgorithmOne":
         """The program given the raw demonstrations (`arrays` of an expert file): this one, unless
-        a program fits something to them before the loop (continuous FTG's expert flow)."""
-        del arrays
-        return self
+        it holds something of them (`demonstrations_of`: continuous FTG's expert trajectories)."""
+        return self.with_demonstrations(self.demonstrations_of(arrays))
 
-    @property
-    def holds_demonstrations(self) -> bool:
-        """Whether `with_expert` put the demonstrations into the program (not only its inputs)."""
-        return False
+    def demonstrations_of(self, arrays: dict) -> Any:
+        """What of the demonstrations the program holds (a pytree of arrays; None: nothing)."""
+        del arrays
+        return None
+
+    def with_demonstrations(self, held: Any) -> "AlgorithmOne":
+        """The program holding `held` (`demonstrations_of`'s layout; traced for a lane's)."""
+        del held
+        return self
 
     @property
     def samples(self) -> bool:

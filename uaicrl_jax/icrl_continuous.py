@@ -45,16 +45,16 @@ class ContinuousProgram(AlgorithmOne):
     expert_trajectories: Trajectories | None = None  # the demonstrations, for F_e (set by `with_expert`)
     expert_budget: bool = False  # epsilon = the demonstrations' mean per-step learned cost (`with_budget`)
 
-    def with_expert(self, arrays: dict) -> "ContinuousProgram":
-        """The program with the demonstrations that FTG's expert flow is fitted to; both flows see
-        observations standardised with the demonstrations' statistics."""
-        ftg = self.ftg and self.ftg.standardised_by(jnp.asarray(arrays["observations"]))
-        return dataclasses.replace(self, ftg=ftg, expert_trajectories=Trajectories(*experts.padded(self.env, arrays)))
+    def demonstrations_of(self, arrays: dict) -> Trajectories | None:
+        """The demonstrations as (N, T) trajectories, which FTG's expert flow is fitted to (None without FTG)."""
+        return Trajectories(*experts.padded(self.env, arrays)) if self.ftg is not None else None
 
-    @property
-    def holds_demonstrations(self) -> bool:
-        """FTG's expert flow is fitted to the demonstrations that `with_expert` stored."""
-        return self.ftg is not None
+    def with_demonstrations(self, held: Trajectories | None) -> "ContinuousProgram":
+        """The program whose FTG fits its expert flow to `held`; both flows see observations
+        standardised with the demonstrations' statistics."""
+        if held is None:
+            return self
+        return dataclasses.replace(self, ftg=self.ftg.standardised_by(held.obs, held.mask), expert_trajectories=held)
 
     def step_cost(self, constraint_params: Any, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
         """The cost the policy pays for a step: the learned model's, or none."""

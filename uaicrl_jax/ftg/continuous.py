@@ -63,8 +63,8 @@ class ContinuousFTG:
     sampled_actions: int = 50  # M, Table B.1 "Sample Flows"
     candidates: int = 1000  # K (Table B.1 says 10,000; the authors' code 1,000)
     batch_trajectories: int = 0  # Alg. 3's minibatch of trajectories per fitting step; 0: all of them
-    obs_shift: tuple[float, ...] = ()  # the network's inputs are (obs - shift) / scale; () for none
-    obs_scale: tuple[float, ...] = ()
+    obs_shift: jax.Array | None = None  # (D,) the network's inputs are (obs - shift) / scale; None: obs
+    obs_scale: jax.Array | None = None  # (D,)
 
     @property
     def action_size(self) -> int:
@@ -74,11 +74,13 @@ class ContinuousFTG:
         params = self.network.init(key, jnp.zeros((1, self.obs_size + self.action_size)))
         return params, self.optimizer.init(params)
 
-    def standardised_by(self, observations: jax.Array) -> "ContinuousFTG":
-        """The generator whose network sees (obs - mean) / std of these (..., D) observations."""
-        flat = jnp.reshape(observations, (-1, self.obs_size))
-        std = jnp.maximum(jnp.std(flat, axis=0), 1e-3)
-        return dataclasses.replace(self, obs_shift=tuple(jnp.mean(flat, 0).tolist()), obs_scale=tuple(std.tolist()))
+    def standardised_by(self, observations: jax.Array, mask: jax.Array) -> "ContinuousFTG":
+        """The generator whose network sees (obs - mean) / std of the observations (..., D) where
+        `mask` (...,) is 1 (arrays: traced when the demonstrations are a lane's)."""
+        flat, weight = jnp.reshape(observations, (-1, self.obs_size)), jnp.reshape(mask, (-1, 1))
+        mean = jnp.sum(flat * weight, 0) / jnp.sum(weight)
+        std = jnp.sqrt(jnp.sum(jnp.square(flat - mean) * weight, 0) / jnp.sum(weight))
+        return dataclasses.replace(self, obs_shift=mean, obs_scale=jnp.maximum(std, 1e-3))
 
     @property
     def network(self) -> MLP:
@@ -90,8 +92,8 @@ class ContinuousFTG:
 
     def log_flow(self, params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
         """(...,) log F(s, a) up to a term of s alone: the unnormalised log P_F(a | s)."""
-        if self.obs_scale:
-            obs = (obs - jnp.asarray(self.obs_shift)) / jnp.asarray(self.obs_scale)
+        if self.obs_scale is not None:
+            obs = (obs - self.obs_shift) / self.obs_scale
         return self.network.apply(params, jnp.concatenate([obs, action], -1))[..., 0]
 
     def clip(self, action: jax.Array) -> jax.Array:

@@ -1,5 +1,5 @@
-"""The `uaicrl` command line: `uaicrl train ...`, `uaicrl expert ...`, `uaicrl sweep SPEC ...` and
-`uaicrl bench env|train|icrl ...`.
+"""The `uaicrl` command line: `uaicrl train ...`, `uaicrl expert ...`, `uaicrl sweep SPEC ...`,
+`uaicrl report DIR ...` and `uaicrl bench env|train|icrl ...`.
 
 Every run goes to one loop (`runner.train`) with one config (`config.TrainConfig`): on a tabular task
 the Gridworld settings, on a continuous one the task's preset (`presets.preset`: the forward solver
@@ -95,6 +95,20 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("spec", help="the sweep's TOML file: combine, [fixed] and [axes] of config fields")
     sweep.add_argument("--out", required=True, help="the sweep's folder: cells/, locks/, results.csv")
     sweep.add_argument("--dry-run", action="store_true", help="list the cells and their state; run nothing")
+
+    report = commands.add_parser("report", help="tables and figures of a sweep's results.csv (runner.report)")
+    report.add_argument("sweep_dir", metavar="DIR", help="a `uaicrl sweep` folder")
+    report.add_argument(
+        "--metrics", nargs="+", default=["feasible_reward", "violation_rate"], help="results.csv columns"
+    )
+    report.add_argument("--rows", nargs="+", default=["method"], help="fields whose values make the rows (method)")
+    report.add_argument("--columns", nargs="*", default=[], help="fields whose value combinations make the columns")
+    report.add_argument("--reference", help="published numbers in brackets: table2 or table_d1")
+    report.add_argument("--std-scale", type=float, default=1.0, help="spread shown: this times the std (0.5: std/2)")
+    report.add_argument("--out", help="also write the tables to this markdown file")
+    report.add_argument("--against", help="a numeric field: draw each metric against it into --plot")
+    report.add_argument("--plot", help="the PNG of --against")
+    report.add_argument("--curves", help="draw the training curves into this PNG")
 
     bench = commands.add_parser("bench", help="measure throughput").add_subparsers(dest="target", required=True)
     bench_env = bench.add_parser("env", help="random-action rollout throughput of a MuJoCo task")
@@ -326,6 +340,25 @@ def run_expert(args: argparse.Namespace) -> None:
     )
 
 
+def run_report(args: argparse.Namespace) -> None:
+    """Print (and with --out, write) the tables; draw the figures asked for."""
+    from uaicrl_jax.runner import report
+
+    if bool(args.against) != bool(args.plot):
+        raise ConfigError("--against FIELD and --plot FILE.png go together")
+    rows = report.read_results(Path(args.sweep_dir))
+    text = report.report(rows, args.metrics, args.rows, args.columns, args.reference, args.std_scale)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text)
+    if args.against:
+        print(
+            f"wrote {report.plot_against(rows, args.metrics, args.rows, args.columns, args.against, Path(args.plot))}"
+        )
+    if args.curves:
+        print(f"wrote {report.plot_curves(Path(args.sweep_dir), rows, args.rows, args.columns, Path(args.curves))}")
+
+
 def main(argv: list[str] | None = None) -> int:
     envs.use_plain_cpu_scheduler()
     args = build_parser().parse_args(argv)
@@ -338,6 +371,8 @@ def main(argv: list[str] | None = None) -> int:
             from uaicrl_jax.runner import sweep
 
             return sweep.run_sweep(sweep.load_spec(Path(args.spec)), Path(args.out), args.dry_run)
+        elif args.command == "report":
+            run_report(args)
         else:
             run_bench(args)
     except USER_ERRORS as error:

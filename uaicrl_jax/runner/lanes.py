@@ -3,12 +3,11 @@
 Two runs share a program when their `signature`s agree: the resolved config without `LANE_FIELDS`
 and without the env's lane options (`envs.Entry.lane_options`, e.g. the Gridworld's `random_rate`,
 a MuJoCo task's `noise_std`). Every (run, seed) is then one lane of a vmapped axis that carries its
-own seed key, dynamic parameters (`icrl.DynamicParams`), demonstrations and env numbers
-(`envs.core.lane_values`); runs whose arrays differ in shape, or whose program holds its
-demonstrations (continuous FTG's expert flow) and whose demonstrations differ, split
-(`layout_key`). The lanes train in one folder (checkpoints, metrics of every lane, timing, resumable
-as a run is); then each run is evaluated with its own program and written into its own run
-directory as `uaicrl train` writes it.
+own seed key, dynamic parameters (`icrl.DynamicParams`), demonstrations, env numbers
+(`envs.core.lane_values`) and what the program holds of the demonstrations (continuous FTG's
+expert trajectories); runs whose arrays differ in shape split (`layout_key`). The lanes train in
+one folder (checkpoints, metrics of every lane, timing; resumable as a run is); then each run is
+evaluated with its own program and written into its own run directory as `uaicrl train` writes it.
 
     signature(config) -> str
     run_lanes(configs, group_dir, log) -> [results of each config]
@@ -56,13 +55,17 @@ def signature(config: TrainConfig) -> str:
     return json.dumps(data, sort_keys=True)
 
 
-def layout_key(run: train.Inputs, program: icrl.AlgorithmOne) -> str:
-    """What else must agree between the lanes of one program: the shapes of the demonstrations and
-    the env numbers, and the demonstrations themselves where the program holds them."""
+def lane_data(run: train.Inputs) -> dict:
+    """What differs between the lanes of one program beside seeds, dynamic parameters and
+    demonstrations: the env's numbers and what the program holds of the demonstrations."""
+    held = programs.build(run.config, run.env).demonstrations_of(run.expert_arrays) if run.expert_arrays else None
+    return {"env": envs.lane_values(run.env), "held": held}
+
+
+def layout_key(run: train.Inputs) -> str:
+    """What else must agree between the lanes of one program: the shapes of their arrays."""
     batch = train.expert_batch_of(run.env, run.expert_arrays)
-    shapes = [np.shape(leaf) for leaf in jax.tree.leaves((batch, envs.lane_values(run.env)))]
-    held = run.inputs.get("expert", {}).get("sha256") if program.holds_demonstrations else None
-    return json.dumps([shapes, held], default=str)
+    return json.dumps([np.shape(leaf) for leaf in jax.tree.leaves((batch, lane_data(run)))])
 
 
 def layouts(configs: list[TrainConfig], log: Callable[[str], None] = print) -> list[list[train.Inputs]]:
@@ -70,7 +73,7 @@ def layouts(configs: list[TrainConfig], log: Callable[[str], None] = print) -> l
     runs = [train.load_inputs(config) for config in configs]
     groups: dict[str, list[train.Inputs]] = {}
     for run in runs:
-        groups.setdefault(layout_key(run, programs.build(run.config, run.env)), []).append(run)
+        groups.setdefault(layout_key(run), []).append(run)
     return list(groups.values())
 
 
@@ -105,16 +108,20 @@ class Lanes:
 
 
 def program_on_lane(run: train.Inputs) -> Callable[[dict], icrl.AlgorithmOne]:
-    """The program of `run`'s config on the env numbers of a lane (traced inside the vmap)."""
-    return lambda env_values: train.build_program(run.config, envs.on_lane(run.env, env_values), run.expert_arrays)
+    """The program of `run`'s config on a lane's `lane_data` (traced inside the vmap)."""
+
+    def program_of(data: dict) -> icrl.AlgorithmOne:
+        return programs.build(run.config, envs.on_lane(run.env, data["env"])).with_demonstrations(data["held"])
+
+    return program_of
 
 
 def lane_chunk(program_of: Callable[[dict], icrl.AlgorithmOne]) -> Callable[[int], Callable]:
-    """make_chunk(length)(states, params, experts, env_values) -> (states, metrics (lanes, length))."""
+    """make_chunk(length)(states, params, experts, data) -> (states, metrics (lanes, length))."""
 
     def make_chunk(length: int) -> Callable:
-        def one_lane(state, params, expert, env_values):
-            return program_of(env_values).iterations(state, params, expert, length)
+        def one_lane(state, params, expert, data):
+            return program_of(data).iterations(state, params, expert, length)
 
         return jax.vmap(one_lane)
 
@@ -143,9 +150,9 @@ def train_lanes(lanes: Lanes, folder: Path, log: Callable[[str], None]) -> list[
     program_of = program_on_lane(first)
     params = lanes.per_lane(lambda run: icrl.dynamic_params(run.config))
     experts = lanes.per_lane(lambda run: train.expert_batch_of(run.env, run.expert_arrays))
-    env_values = lanes.per_lane(lambda run: envs.lane_values(run.env))
-    init = jax.vmap(lambda key, expert, values: program_of(values).init(key, expert))
-    states = jax.jit(init)(train.seed_keys(lanes.seeds), experts, env_values)
+    data = lanes.per_lane(lane_data)
+    init = jax.vmap(lambda key, expert, lane: program_of(lane).init(key, expert))
+    states = jax.jit(init)(train.seed_keys(lanes.seeds), experts, data)
 
     record = group_record(lanes)
     resume = (folder / "group.json").is_file()
@@ -161,7 +168,7 @@ def train_lanes(lanes: Lanes, folder: Path, log: Callable[[str], None]) -> list[
     write_json(folder / "group.json", record)
     log(f"{len(lanes.runs)} runs x their seeds = {len(lanes.seeds)} lanes of one program in {folder}")
     progress = driver.run_chunks(
-        lane_chunk(program_of), progress, (params, experts, env_values), loop.iterations, loop.iterations_per_call,
+        lane_chunk(program_of), progress, (params, experts, data), loop.iterations, loop.iterations_per_call,
         folder, list(range(len(lanes.seeds))), progress_line, log, max_seconds=loop.max_seconds,
     )  # fmt: skip
     results = []

@@ -11,14 +11,18 @@ The spec names config fields as `--set` does (dotted):
     method = ["icrl", "uaicrl"]
     "env.random_rate" = [0.01, 0.05]
 
+A text value may name other fields of its cell: `"expert.path" = "experts/{env.name}-{env.noise_std}.npz"`.
 A cell starts from its method's config on its env (`presets.preset` on a continuous task, at the
 cell's `env.noise_std` and `env.noise_mode`; the method's defaults on a tabular one), then takes
-every field of the cell. Cells run one after the other on this machine, each one compiled program
-with its seeds vmapped (and split over the local devices), in DIR/cells/<cell>/ as `uaicrl train`
-writes a run. A finished cell is skipped, a started one resumed; a lock per cell (DIR/locks/) keeps
-a second launcher off the cell the first is running. A cell stopped early (`loop.max_seconds`,
+every field of the cell. Cells whose configs differ only in numbers (`lanes.signature`: seeds,
+demonstrations, the Gridworld's p_s, a MuJoCo task's sigma, the solver's dynamic numbers) form a
+group that trains as one compiled program, its cells x seeds vmapped (`lanes.run_lanes`, in
+DIR/groups/<group>/); a group of one cell runs as `uaicrl train` does. Groups run one after the
+other on this machine; each cell's results land in DIR/cells/<cell>/ as `uaicrl train` writes a
+run. A finished group is skipped, a started one resumed; a lock per group (DIR/locks/) keeps a
+second launcher off the group the first is running. A cell stopped early (`loop.max_seconds`,
 SIGTERM) is partial: the sweep exits with PARTIAL_EXIT (a SIGTERM also stops it launching more
-cells) and the next `uaicrl sweep` continues it. DIR/results.csv has one row per cell and seed.
+groups) and the next `uaicrl sweep` continues it. DIR/results.csv has one row per cell and seed.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import hashlib
 import itertools
 import json
 import os
+import re
 import socket
 import tomllib
 from pathlib import Path
@@ -38,8 +43,10 @@ import envs
 from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, method_defaults, validate, with_fields
 from uaicrl_jax.presets import preset
 
+CELL_NUMBERS = ("optimal_feasible_reward",)  # results.json numbers of a whole cell, repeated on its rows
 PARTIAL_EXIT = 75  # EX_TEMPFAIL: some cell stopped before its budget; run the sweep again
 COMBINES = ("product", "zip")
+PLACEHOLDER = re.compile(r"\{([^{}]+)\}")  # `{env.name}` in a text value: that field of the cell
 SPEC_KEYS = {"combine", "fixed", "axes"}
 
 
@@ -101,10 +108,25 @@ def text(value: Any) -> str:
     return "-".join(map(str, value)) if isinstance(value, list) else str(value)
 
 
+def filled(values: dict[str, Any], name: str) -> dict[str, Any]:
+    """The cell's values with each `{field}` in a text value replaced by that field's value in the
+    cell (`"experts/{env.name}-{env.noise_std}.npz"`)."""
+
+    def value_of(match: re.Match) -> str:
+        field = match.group(1)
+        if field not in values:
+            raise ConfigError(
+                f"cell {name!r}: {{{field}}} names no field of the cell; its fields are {', '.join(values)}"
+            )
+        return text(values[field])
+
+    return {k: PLACEHOLDER.sub(value_of, v) if isinstance(v, str) else v for k, v in values.items()}
+
+
 def cell_config(cell: Cell, out: Path) -> TrainConfig:
-    """The cell's config: its method's start on its env, then every field it sets; its run
-    directory DIR/cells/<name>."""
-    values = dict(cell.values)
+    """The cell's config: its method's start on its env, then every field it sets (placeholders
+    filled); its run directory DIR/cells/<name>."""
+    values = filled(cell.values, cell.name)
     method, task = values.get("method", "icrl"), values.get("env.name", "gridworld")
     if method not in METHODS:
         raise ConfigError(f"cell {cell.name!r}: method {method!r} is not one of {', '.join(METHODS)}")
@@ -176,18 +198,22 @@ class Group:
 
 
 def groups_of(grid: list[Cell], configs: list[TrainConfig]) -> list[Group]:
-    """The cells grouped by compile signature, in the order of each group's first cell; a group of
-    one cell is named by it, a larger one by its method, env and signature's digest."""
+    """The cells grouped by compile signature, in the order of each group's first cell. A group of
+    one cell is named by it; a larger one by its method, env and a digest of its signature without
+    the run's length and time limit, so that a sweep given more iterations resumes its groups."""
     from uaicrl_jax.runner.lanes import signature
 
     found: dict[str, list[int]] = {}
     for index, config in enumerate(configs):
         found.setdefault(signature(config), []).append(index)
-    named = []
-    for key, members in found.items():
+    named: list[Group] = []
+    for members in found.values():
         first = configs[members[0]]
-        digest = hashlib.sha256(key.encode()).hexdigest()[:10]
+        unbounded = dataclasses.replace(first, loop=dataclasses.replace(first.loop, iterations=0, max_seconds=0.0))
+        digest = hashlib.sha256(signature(unbounded).encode()).hexdigest()[:10]
         name = grid[members[0]].name if len(members) == 1 else f"{first.method}-{first.env.name}-{digest}"
+        while any(group.name == name for group in named):
+            name += "+"
         named.append(Group(name, tuple(members)))
     return named
 
@@ -267,7 +293,8 @@ def result_rows(grid: list[Cell], configs: list[TrainConfig]) -> Iterator[dict[s
         timing = json.loads(timing_path.read_text()) if timing_path.is_file() else {}
         for row in results["per_seed"]:
             fields = {name: text(value) for name, value in cell.values.items() if name != "seeds"}
-            yield {"cell": cell.name, **fields, **row, "iterations": results["iterations"],
+            computed = {name: results[name] for name in CELL_NUMBERS if name in results}
+            yield {"cell": cell.name, **fields, **row, **computed, "iterations": results["iterations"],
                    "stopped_early": results["stopped_early"], "run_seconds": timing.get("run_seconds"),
                    "compile_seconds": timing.get("compile_seconds")}  # fmt: skip
 
