@@ -41,10 +41,10 @@ def test_a_table_per_metric_with_the_papers_numbers(tmp_path, capsys):
     lines = text.splitlines()
     assert (
         lines[2]
-        == "| method | setting=1, random_rate=0.01 | setting=2, random_rate=0.01 | setting=1, random_rate=0.001 |"
+        == "| method | setting=1, random_rate=0.01 | setting=1, random_rate=0.001 | setting=2, random_rate=0.01 |"
     )
-    # mean ± std over the cell's two seeds, the paper's Table 2 value for (uaicrl, setting 1, 0.01) beside
-    assert lines[4] == "| uaicrl | 0.700 ± 0.100 (0.65) | 0.500 ± 0.000 (0.683) | 0.900 ± 0.000 (0.797) |"
+    # the first column field outermost; mean ± std over the cell's two seeds, the paper's Table 2 value beside
+    assert lines[4] == "| uaicrl | 0.700 ± 0.100 (0.65) | 0.900 ± 0.000 (0.797) | 0.500 ± 0.000 (0.683) |"
     assert lines[5] == "| icrl | 0.200 ± 0.000 (0.244) |  |  |"
     assert "| uaicrl | 0.200 ± 0.100 (0.13) |" in text  # the violation block
     assert main(["report", str(sweep), "--metrics", "violation_rate", "--std-scale", "0.5"]) == 0

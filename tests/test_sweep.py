@@ -90,6 +90,7 @@ def test_a_held_cell_is_skipped_and_a_cell_stopped_early_is_partial(tmp_path, ca
         ('[fixed.loop]\niterations = 2\n[axes]\nmethod = ["icrl"]\n', "'loop' in"),
         ("[axes\n", "is not a readable TOML file"),
         ('[fixed]\n"expert.path" = "e/{env.bogus}.npz"\n[axes]\nmethod = ["icrl"]\n', "{env.bogus} names no field"),
+        ('[resources]\ngpu = 1\n[axes]\nmethod = ["icrl"]\n', "[resources] gpu = 1 in"),
     ],
 )
 def test_a_bad_spec_gets_one_sentence_before_anything_runs(tmp_path, capsys, text, message):
@@ -98,3 +99,37 @@ def test_a_bad_spec_gets_one_sentence_before_anything_runs(tmp_path, capsys, tex
     assert main(["sweep", str(tmp_path / "bad.toml"), "--out", str(out)]) == 2
     error = capsys.readouterr().err
     assert message in error and error.count("\n") == 1 and not out.exists()
+
+
+LAUNCHED = '[resources]\ncpus = 1\n[fixed]\n{tiny}method = "pi-lag"\n[axes]\n"env.setting" = [1, 2]\n'
+
+
+@pytest.mark.parametrize("launcher", ["ray", "slurm"])
+def test_a_cluster_launcher_runs_every_group_once(tmp_path, capfd, launcher):
+    """Ray (a local instance) and submitit (its local executor where there is no SLURM) run one task
+    per group; the cells are those of the local launcher, and a second launch runs nothing."""
+    spec, out = tmp_path / "grid.toml", tmp_path / "grid"
+    spec.write_text(LAUNCHED.format(tiny=TINY_FIXED))
+    assert main(["sweep", str(spec), "--out", str(out), "--launcher", launcher]) == 0
+    assert "2 groups to" in capfd.readouterr().out
+    for setting in (1, 2):
+        results = json.loads((out / "cells" / f"setting={setting}" / "results.json").read_text())
+        assert (results["iterations"], results["stopped_early"]) == (4, False)
+    with open(out / "results.csv") as file:
+        assert len(list(csv.DictReader(file))) == 4  # two cells x two seeds
+    assert main(["sweep", str(spec), "--out", str(out), "--launcher", launcher]) == 0
+    assert capfd.readouterr().out.count(": done") == 2
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--launcher", "mpi"], "--launcher 'mpi' is not one of local, ray, slurm"),
+        (["--launcher", "slurm", "--address", "x:1"], "--address is the Ray cluster's"),
+    ],
+)
+def test_a_bad_launcher_is_refused_in_one_sentence(tmp_path, capsys, argv, message):
+    spec = tmp_path / "grid.toml"
+    spec.write_text(LAUNCHED.format(tiny=TINY_FIXED))
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "grid"), *argv]) == 2
+    assert message in capsys.readouterr().err

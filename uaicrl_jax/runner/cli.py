@@ -94,7 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep = commands.add_parser("sweep", help="run a grid of runs from a TOML spec, resumable (runner.sweep)")
     sweep.add_argument("spec", help="the sweep's TOML file: combine, [fixed] and [axes] of config fields")
     sweep.add_argument("--out", required=True, help="the sweep's folder: cells/, locks/, results.csv")
-    sweep.add_argument("--dry-run", action="store_true", help="list the cells and their state; run nothing")
+    sweep.add_argument("--dry-run", action="store_true", help="list the programs, cells and their state; run nothing")
+    sweep.add_argument("--launcher", default="local", help="where the groups run: local (default), ray, slurm")
+    sweep.add_argument("--address", help="--launcher ray: the Ray cluster's address (default: a local one)")
 
     report = commands.add_parser("report", help="tables and figures of a sweep's results.csv (runner.report)")
     report.add_argument("sweep_dir", metavar="DIR", help="a `uaicrl sweep` folder")
@@ -368,9 +370,11 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "expert":
             run_expert(args)
         elif args.command == "sweep":
-            from uaicrl_jax.runner import sweep
+            from uaicrl_jax.runner import launchers
 
-            return sweep.run_sweep(sweep.load_spec(Path(args.spec)), Path(args.out), args.dry_run)
+            return launchers.run_sweep(
+                Path(args.spec), Path(args.out), args.dry_run, launcher=args.launcher, address=args.address
+            )
         elif args.command == "report":
             run_report(args)
         else:

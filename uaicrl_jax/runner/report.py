@@ -45,8 +45,11 @@ def check_fields(rows: list[dict[str, str]], fields: list[str], what: str) -> No
 
 
 def levels(rows: list[dict[str, str]], fields: list[str]) -> list[Key]:
-    """The combinations of `fields`' values, in the order they first appear."""
-    return list(dict.fromkeys(tuple(row[f] for f in fields) for row in rows))
+    """The combinations of `fields`' values that occur, nested in the order the fields are given
+    (the first field outermost), each field's values in the order they first appear."""
+    order = [list(dict.fromkeys(row[f] for row in rows)) for f in fields]
+    found = dict.fromkeys(tuple(row[f] for f in fields) for row in rows)
+    return sorted(found, key=lambda key: [values.index(v) for values, v in zip(order, key)])
 
 
 def values_at(rows: list[dict[str, str]], selected: dict[str, str], metric: str) -> np.ndarray:

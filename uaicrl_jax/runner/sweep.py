@@ -47,7 +47,8 @@ CELL_NUMBERS = ("optimal_feasible_reward",)  # results.json numbers of a whole c
 PARTIAL_EXIT = 75  # EX_TEMPFAIL: some cell stopped before its budget; run the sweep again
 COMBINES = ("product", "zip")
 PLACEHOLDER = re.compile(r"\{([^{}]+)\}")  # `{env.name}` in a text value: that field of the cell
-SPEC_KEYS = {"combine", "fixed", "axes"}
+SPEC_KEYS = {"combine", "fixed", "axes", "resources"}
+RESOURCES = {"cpus": int, "gpus": int, "timeout_min": int, "mem_gb": (int, float), "partition": str}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,6 +56,7 @@ class Spec:
     fixed: dict[str, Any]
     axes: dict[str, list]
     combine: str = "product"
+    resources: dict[str, Any] = dataclasses.field(default_factory=dict)  # per group, for --launcher ray | slurm
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,7 +76,13 @@ def load_spec(path: Path) -> Spec:
         raise ConfigError(
             f"sweep spec {str(path)!r} has no key {unknown[0]!r}; its keys are {', '.join(sorted(SPEC_KEYS))}"
         )
-    spec = Spec(data.get("fixed", {}), data.get("axes", {}), data.get("combine", "product"))
+    spec = Spec(data.get("fixed", {}), data.get("axes", {}), data.get("combine", "product"), data.get("resources", {}))
+    for name, value in spec.resources.items():
+        if name not in RESOURCES or not isinstance(value, RESOURCES[name]) or isinstance(value, bool):
+            raise ConfigError(
+                f"[resources] {name} = {value!r} in {str(path)!r} is not allowed; "
+                f"its keys are {', '.join(RESOURCES)} (a partition's name is text, the rest numbers)"
+            )
     if spec.combine not in COMBINES:
         raise ConfigError(f"combine = {spec.combine!r} in {str(path)!r} is not one of {', '.join(COMBINES)}")
     tables = [field for field, value in (spec.fixed | spec.axes).items() if isinstance(value, dict)]
@@ -218,49 +226,58 @@ def groups_of(grid: list[Cell], configs: list[TrainConfig]) -> list[Group]:
     return named
 
 
-def run_sweep(spec: Spec, out: Path, dry_run: bool = False, log: Callable[[str], None] = print) -> int:
-    """Run (or with `dry_run`, list) every cell of `spec` under `out`, group by group; the exit
-    status: 0 when every cell is done, PARTIAL_EXIT when some cell stopped early or another
-    launcher holds its group."""
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """A sweep's cells, their configs (each checked) and their groups, under `out`."""
+
+    spec_path: Path
+    out: Path
+    grid: list[Cell]
+    configs: list[TrainConfig]
+    groups: list[Group]
+    resources: dict[str, Any]  # the spec's [resources]
+
+    def members(self, group: Group) -> list[tuple[Cell, TrainConfig]]:
+        return [(self.grid[i], self.configs[i]) for i in group.members]
+
+    def done(self, group: Group) -> bool:
+        return all(state_of(Path(config.out)) == "done" for _, config in self.members(group))
+
+
+def plan(spec_path: Path, out: Path) -> Plan:
+    """The spec's cells and groups; every cell is checked before anything runs."""
+    spec = load_spec(spec_path)
     grid = cells(spec)
-    configs = [validate(cell_config(cell, out)) for cell in grid]  # every cell checked before anything runs
-    groups = groups_of(grid, configs)
-    if dry_run:
-        for number, group in enumerate(groups, 1):
-            first = configs[group.members[0]]
-            lanes = sum(len(configs[i].seeds) for i in group.members)
-            log(f"program {number}: {first.method} on {first.env.name}, {len(group.members)} cells, {lanes} lanes")
-            for i in group.members:
-                seeds = ",".join(map(str, configs[i].seeds))
-                log(f"{state_of(Path(configs[i].out)):>8}  {grid[i].name}  (seeds {seeds})")
-        log(f"{len(grid)} cells, {len(groups)} compiled programs")
-        return 0
-    out.mkdir(parents=True, exist_ok=True)
-    unfinished = 0
-    for group in groups:
-        members = [(grid[i], configs[i]) for i in group.members]
-        if all(state_of(Path(config.out)) == "done" for _, config in members):
-            log(f"skip {group.name}: done")
-            continue
-        lock = Lock(out / "locks" / f"{group.name}.lock")
-        holder = lock.acquire()
-        if holder is not None:
-            log(f"skip {group.name}: {holder} is running it")
-            unfinished += 1
-            continue
-        try:
-            results = run_group(group, members, out, log)
-        finally:
-            lock.release()
-        if any(r["stopped_early"] for r in results):
-            unfinished += 1
-            if any(r.get("stop_reason") == "sigterm" for r in results):
-                log(f"stopping the sweep after {group.name}: SIGTERM received")
-                break
-    write_results_csv(out, grid, configs)
-    if unfinished:
-        log(f"{unfinished} groups not finished; run the sweep again to continue them (exit {PARTIAL_EXIT})")
-    return PARTIAL_EXIT if unfinished else 0
+    configs = [validate(cell_config(cell, out)) for cell in grid]
+    return Plan(Path(spec_path), Path(out), grid, configs, groups_of(grid, configs), spec.resources)
+
+
+def describe(sweep: Plan, log: Callable[[str], None]) -> None:
+    """The dry run: every program, its cells and their state."""
+    for number, group in enumerate(sweep.groups, 1):
+        first = sweep.configs[group.members[0]]
+        lanes = sum(len(config.seeds) for _, config in sweep.members(group))
+        log(f"program {number}: {first.method} on {first.env.name}, {len(group.members)} cells, {lanes} lanes")
+        for cell, config in sweep.members(group):
+            log(f"{state_of(Path(config.out)):>8}  {cell.name}  (seeds {','.join(map(str, config.seeds))})")
+    log(f"{len(sweep.grid)} cells, {len(sweep.groups)} compiled programs")
+
+
+def attempt(sweep: Plan, group: Group, log: Callable[[str], None] = print) -> str:
+    """Run one group under its lock: "finished", "partial" (stopped early), "sigterm" (stopped by
+    SIGTERM) or "held" (another launcher runs it)."""
+    lock = Lock(sweep.out / "locks" / f"{group.name}.lock")
+    holder = lock.acquire()
+    if holder is not None:
+        log(f"skip {group.name}: {holder} is running it")
+        return "held"
+    try:
+        results = run_group(group, sweep.members(group), sweep.out, log)
+    finally:
+        lock.release()
+    if any(r.get("stop_reason") == "sigterm" for r in results):
+        return "sigterm"
+    return "partial" if any(r["stopped_early"] for r in results) else "finished"
 
 
 def run_group(
