@@ -21,31 +21,14 @@ import numpy as np
 import envs
 from uaicrl_jax.config import ConfigError, assign, override
 from uaicrl_jax.presets import preset
+from uaicrl_jax.references import REFERENCES
 from uaicrl_jax.runner import plots
 from uaicrl_jax.runner.logging import read_metrics
 
 METHODS = ("gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda")
 NOISES = (0.1, 0.01, 0.001)
 SEEDS = (123, 321, 456, 654)  # the paper's seeds (App. B.3)
-# Table D.1 of the paper (sigma = 0.1): method -> task -> (feasible reward, violation rate), mean and
-# std/2 over seeds; its feasible reward is the authors' reward_valid.
-PAPER_D1 = {
-    "bc2l": {"blocked-halfcheetah": ((333.4, 175.2), (0.69, 0.20)), "blocked-ant": ((595.0, 225.2), (0.31, 0.16)),
-             "blocked-walker": ((222.1, 94.9), (0.0, 0.0)), "blocked-swimmer": ((91.9, 46.1), (0.89, 0.05)),
-             "biased-pendulum": ((0.1617, 0.1295), (0.91, 0.07))},
-    "gacl": {"blocked-halfcheetah": ((577.2, 135.4), (0.29, 0.16)), "blocked-ant": ((387.5, 205.1), (0.29, 0.14)),
-             "blocked-walker": ((55.5, 5.5), (0.0, 0.0)), "blocked-swimmer": ((64.7, 30.6), (0.92, 0.04)),
-             "biased-pendulum": ((0.0572, 0.0439), (0.87, 0.10))},
-    "icrl": {"blocked-halfcheetah": ((343.0, 224.2), (0.67, 0.21)), "blocked-ant": ((965.0, 432.4), (0.52, 0.18)),
-             "blocked-walker": ((166.9, 49.0), (0.0, 0.0)), "blocked-swimmer": ((91.0, 42.8), (0.90, 0.05)),
-             "biased-pendulum": ((0.1440, 0.1184), (0.93, 0.05))},
-    "vicrl": {"blocked-halfcheetah": ((615.4, 299.9), (0.57, 0.21)), "blocked-ant": ((641.8, 297.4), (0.37, 0.17)),
-              "blocked-walker": ((91.5, 25.3), (0.0, 0.0)), "blocked-swimmer": ((105.5, 29.1), (0.88, 0.03)),
-              "biased-pendulum": ((0.1447, 0.1139), (0.91, 0.07))},
-    "uaicrl": {"blocked-halfcheetah": ((1714.4, 222.0), (0.07, 0.06)), "blocked-ant": ((1313.5, 533.2), (0.42, 0.17)),
-               "blocked-walker": ((399.8, 106.3), (0.0, 0.0)), "blocked-swimmer": ((177.3, 30.7), (0.86, 0.03)),
-               "biased-pendulum": ((0.2551, 0.1347), (0.52, 0.20))},
-}  # fmt: skip
+TABLE_D1 = REFERENCES["table_d1"]  # the paper's Table D.1 at sigma = 0.1: (mean, std/2) over seeds
 
 
 def cell_dir(out: Path, task: str, noise: float, method: str) -> Path:
@@ -107,17 +90,17 @@ def cell_text(results: dict | None, metric: str, std_scale: float = 1.0) -> str:
     )
 
 
-# (title, metric, index into PAPER_D1's pair or None, std scale). The paper's Table D.1 is the
+# (title, metric, whether the paper's Table D.1 has it, std scale). The paper's Table D.1 is the
 # authors' `reward_valid` (the return of an episode that never violated, else 0) and violation rate,
 # as mean ± std/2 over seeds (reference_environments.md); beside them ours in the same convention.
 TABLE_BLOCKS = (
     ("Feasible reward (the reward before the first violation): ours, mean ± std over seeds", "feasible_reward",
-     None, 1.0),
+     False, 1.0),
     ("reward_valid (the return of an episode without violation, else 0): ours, mean ± std/2 over seeds "
-     "(paper, Table D.1, the same convention)", "reward_valid", 0, 0.5),
+     "(paper, Table D.1, the same convention)", "reward_valid", True, 0.5),
     ("Violation rate: ours, mean ± std/2 over seeds (paper, Table D.1, the same convention)", "violation_rate",
-     1, 0.5),
-    ("Wall time (run + compile, ICRL iterations done)", None, None, 1.0),
+     True, 0.5),
+    ("Wall time (run + compile, ICRL iterations done)", None, False, 1.0),
 )  # fmt: skip
 
 
@@ -132,7 +115,7 @@ def table(args: argparse.Namespace) -> int:
     found = results_of(args.out)
     for noise in sorted({key[1] for key in found}, reverse=True):
         tasks = [t for t in args.tasks if any(k[0] == t and k[1] == noise for k in found)]
-        for label, metric, index, std_scale in TABLE_BLOCKS:
+        for label, metric, with_paper, std_scale in TABLE_BLOCKS:
             print(f"\n**{label}, sigma = {noise:g}**\n")
             print("| method | " + " | ".join(tasks) + " |")
             print("|---|" + "---|" * len(tasks))
@@ -143,10 +126,10 @@ def table(args: argparse.Namespace) -> int:
                     if metric is None:
                         cells.append(wall_text(results))
                         continue
-                    paper = PAPER_D1.get(method, {}).get(task) if noise == 0.1 and index is not None else None
+                    where = {"method": method, "env.name": task, "env.noise_std": str(noise)}
+                    paper = TABLE_D1.lookup(where, metric) if with_paper else None
                     cells.append(
-                        cell_text(results, metric, std_scale)
-                        + (f" ({paper[index][0]:g} ± {paper[index][1]:g})" if paper else "")
+                        cell_text(results, metric, std_scale) + (f" ({paper[0]:g} ± {paper[1]:g})" if paper else "")
                     )
                 print(f"| {method} | " + " | ".join(cells) + " |")
     if any(r.get("stopped_early") for r in found.values()):

@@ -22,23 +22,12 @@ import time
 from pathlib import Path
 
 from uaicrl_jax.config import method_config
+from uaicrl_jax.references import REFERENCES
 from uaicrl_jax.runner import plots
 from uaicrl_jax.runner.logging import read_metrics
 from uaicrl_jax.runner.train import train
 
-# Paper Table 2 (feasible reward, violation rate); keys (method, setting, p_s).
-PAPER = {
-    ("bc2l", 0.01): ((0.451, 0.33), (0.716, 0.19), (0.125, 0.58)),
-    ("gacl", 0.01): ((0.032, 0.43), (0.109, 0.29), (0.000, 0.78)),
-    ("icrl", 0.01): ((0.244, 0.53), (0.532, 0.33), (0.033, 0.63)),
-    ("vicrl", 0.01): ((0.537, 0.35), (0.310, 0.33), (0.051, 0.45)),
-    ("uaicrl", 0.01): ((0.650, 0.13), (0.683, 0.09), (0.359, 0.34)),
-    ("bc2l", 0.001): ((0.647, 0.29), (0.602, 0.27), (0.192, 0.52)),
-    ("gacl", 0.001): ((0.011, 0.67), (0.070, 0.11), (0.000, 0.84)),
-    ("icrl", 0.001): ((0.356, 0.36), (0.368, 0.27), (0.089, 0.73)),
-    ("vicrl", 0.001): ((0.778, 0.19), (0.610, 0.28), (0.070, 0.53)),
-    ("uaicrl", 0.001): ((0.797, 0.09), (0.739, 0.07), (0.401, 0.38)),
-}
+TABLE2 = REFERENCES["table2"]  # the paper's Table 2
 METHODS = ("gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda", "pi-lag")
 # results.json summary keys in the table: both protocols (sampled), the recovery of the constraint
 REPORTED = (
@@ -202,7 +191,10 @@ def main(argv: list[str] | None = None) -> None:
             ceiling = summaries["pi-lag"]
             for method in args.methods:
                 summary = summaries[method]
-                paper = PAPER.get((method, rate), ((None, None),) * 3)[setting - 1]
+                where = {"method": method, "env.setting": str(setting), "env.random_rate": str(rate)}
+                paper = [
+                    (TABLE2.lookup(where, metric) or (None,))[0] for metric in ("feasible_reward", "violation_rate")
+                ]
                 rows.append(
                     {
                         "method": method,

@@ -66,10 +66,11 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
 
 
 @POINT_WALL_EXPERT
-def test_point_wall_demonstrations_are_lanes_of_one_program(expert_file, tmp_path):
-    """Two UAICRL cells of a sweep that differ in their expert file train as the lanes of one program
-    (FTG's expert flow fitted to each lane's demonstrations); the second, whose demonstrations are not
-    the program's first, gets the results it gets alone."""
+@pytest.mark.parametrize("method", ["icrl", pytest.param("uaicrl", marks=pytest.mark.slow)])
+def test_point_wall_demonstrations_are_lanes_of_one_program(method, expert_file, tmp_path):
+    """Two cells of a sweep that differ in their expert file train as the lanes of one program (with
+    UAICRL, FTG's expert flow is fitted to each lane's demonstrations: `-m slow`, 3 minutes); the
+    second, whose demonstrations are not the program's first, gets the results it gets alone."""
     from tests.tiny_runs import assert_same_results
     from uaicrl_jax.runner import sweep
     from uaicrl_jax.runner.train import train
@@ -81,7 +82,7 @@ def test_point_wall_demonstrations_are_lanes_of_one_program(expert_file, tmp_pat
     spec = tmp_path / "experts.toml"
     fixed = dict(pair.split("=") for pair in (TINY_PPO + TINY_LOOP + TINY_FTG)[1::2])
     spec.write_text(
-        '[fixed]\n"env.name" = "point-wall"\nmethod = "uaicrl"\nseeds = [0, 1]\n"loop.iterations" = 2\n'
+        f'[fixed]\n"env.name" = "point-wall"\nmethod = "{method}"\nseeds = [0, 1]\n"loop.iterations" = 2\n'
         + "".join(f'"{field}" = {f"[{value}]" if "," in value else value}\n' for field, value in fixed.items())
         + f'[axes]\n"expert.path" = {json.dumps([str(expert_file), str(other)])}\n'
     )

@@ -7,27 +7,17 @@ from __future__ import annotations
 
 import json
 
-from tests.tiny_runs import assert_same_results
+from tests.tiny_runs import TINY_FIXED, assert_same_results
 from uaicrl_jax.config import assign
 from uaicrl_jax.runner import lanes, sweep
 from uaicrl_jax.runner.cli import main
 from uaicrl_jax.runner.train import train
 
-TINY = """seeds = [0, 1]
-"loop.iterations" = 4
-"loop.iterations_per_call" = 2
-"loop.nominal_episodes" = 6
-"loop.eval_episodes" = 20
-"constraint.backward_iters" = 3
-"solver.iterations" = 3
-"expert.episodes" = 5
-"""
-
 
 def test_gridworld_noise_levels_and_budgets_share_one_program(tmp_path, capsys):
     spec = tmp_path / "lanes.toml"
     spec.write_text(
-        f'combine = "zip"\n[fixed]\n{TINY}method = "icrl"\n"loop.max_seconds" = 1e-9\n'
+        f'combine = "zip"\n[fixed]\n{TINY_FIXED}method = "icrl"\n"loop.max_seconds" = 1e-9\n'
         '[axes]\n"env.random_rate" = [0.01, 0.05]\n"solver.budget" = [0.0, 0.1]\n'
     )
     grid = sweep.cells(sweep.load_spec(spec))

@@ -60,6 +60,11 @@ def test_four_devices_give_the_one_device_numbers(loop, tmp_path):
         np.testing.assert_allclose(
             [float(v) for v in row_one.values()], [float(v) for v in row_four.values()], rtol=1e-5, atol=1e-5
         )
+    # The exact expectations of the method's own soft policy (own_exact_*, a sum over the 50-step
+    # horizon of products of its probabilities) amplify that rounding: 1.3e-4 relative measured on the
+    # Gridworld (jax 0.10.2, numpy 2.4.6); a wrong seed would still move them by far more.
     for seed_one, seed_four in zip(one["results"]["per_seed"], four["results"]["per_seed"], strict=True):
         assert seed_one.keys() == seed_four.keys()
-        np.testing.assert_allclose(list(seed_one.values()), list(seed_four.values()), rtol=1e-5, atol=1e-6)
+        for name, value in seed_one.items():
+            rtol = 1e-3 if name.startswith("own_exact_") else 1e-5
+            np.testing.assert_allclose(value, seed_four[name], rtol=rtol, atol=1e-6, err_msg=name)

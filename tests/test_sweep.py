@@ -10,19 +10,10 @@ import socket
 
 import pytest
 
+from tests.tiny_runs import TINY_FIXED
 from uaicrl_jax.runner import sweep
 from uaicrl_jax.runner.cli import main
 from uaicrl_jax.runner.train import train
-
-TINY_FIXED = """seeds = [0, 1]
-"loop.iterations" = 4
-"loop.iterations_per_call" = 2
-"loop.nominal_episodes" = 6
-"loop.eval_episodes" = 20
-"constraint.backward_iters" = 3
-"solver.iterations" = 3
-"expert.episodes" = 5
-"""
 
 
 def write_spec(path, axes: str, fixed: str = "", combine: str = "product"):
@@ -104,10 +95,12 @@ def test_a_bad_spec_gets_one_sentence_before_anything_runs(tmp_path, capsys, tex
 LAUNCHED = '[resources]\ncpus = 1\n[fixed]\n{tiny}method = "pi-lag"\n[axes]\n"env.setting" = [1, 2]\n'
 
 
+@pytest.mark.slow  # with the ray and slurm extras: `pytest -m slow -k cluster`
 @pytest.mark.parametrize("launcher", ["ray", "slurm"])
 def test_a_cluster_launcher_runs_every_group_once(tmp_path, capfd, launcher):
     """Ray (a local instance) and submitit (its local executor where there is no SLURM) run one task
     per group; the cells are those of the local launcher, and a second launch runs nothing."""
+    pytest.importorskip("ray" if launcher == "ray" else "submitit")
     spec, out = tmp_path / "grid.toml", tmp_path / "grid"
     spec.write_text(LAUNCHED.format(tiny=TINY_FIXED))
     assert main(["sweep", str(spec), "--out", str(out), "--launcher", launcher]) == 0

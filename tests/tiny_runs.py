@@ -18,6 +18,16 @@ TINY = [
     "ftg.nominal_steps=3",
     "ftg.generated=3",
 ]
+# The tiny run above (without its FTG sizes) as a sweep spec's [fixed] lines
+TINY_FIXED = """seeds = [0, 1]
+"loop.iterations" = 4
+"loop.iterations_per_call" = 2
+"loop.nominal_episodes" = 6
+"loop.eval_episodes" = 20
+"constraint.backward_iters" = 3
+"solver.iterations" = 3
+"expert.episodes" = 5
+"""
 FAST = ["--seeds", "1", "--iterations", "1", "--set", "loop.eval_episodes=5", "--set", "expert.episodes=3"]
 
 

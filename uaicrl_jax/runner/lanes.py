@@ -68,7 +68,7 @@ def layout_key(run: train.Inputs) -> str:
     return json.dumps([np.shape(leaf) for leaf in jax.tree.leaves((batch, lane_data(run)))])
 
 
-def layouts(configs: list[TrainConfig], log: Callable[[str], None] = print) -> list[list[train.Inputs]]:
+def layouts(configs: list[TrainConfig]) -> list[list[train.Inputs]]:
     """The runs' inputs, loaded (every one refused before anything trains), in groups of one layout."""
     runs = [train.load_inputs(config) for config in configs]
     groups: dict[str, list[train.Inputs]] = {}
@@ -133,7 +133,7 @@ def run_lanes(configs: list[TrainConfig], group_dir: Path, log: Callable[[str], 
     `group_dir` (resumed where it holds a checkpoint of the same runs), then write each run's
     directory; returns each run's results, in order."""
     by_name = {}
-    for index, runs in enumerate(layouts(configs, log)):
+    for index, runs in enumerate(layouts(configs)):
         folder = group_dir if index == 0 else group_dir.with_name(f"{group_dir.name}-{index}")
         for run, results in zip(runs, train_lanes(Lanes(runs), folder, log)):
             by_name[run.config.out] = results

@@ -301,16 +301,16 @@ def load_inputs(config: TrainConfig) -> Inputs:
     return Inputs(config, env, expert_arrays, expert_meta, expert_path, inputs | expert_input)
 
 
-def run_record(run: Inputs) -> dict:
+def run_record(loaded: Inputs) -> dict:
     """config.json: the resolved config, the versions, the input files' digests and the expert's metadata."""
-    record = {"config": to_dict(run.config), "versions": versions(), "inputs": run.inputs}
-    if run.expert_path is not None:
-        record["expert"] = {"path": str(run.expert_path), **run.expert_meta}
+    record = {"config": to_dict(loaded.config), "versions": versions(), "inputs": loaded.inputs}
+    if loaded.expert_path is not None:
+        record["expert"] = {"path": str(loaded.expert_path), **loaded.expert_meta}
     return record
 
 
 def finish(
-    run: Inputs,
+    loaded: Inputs,
     program: icrl.AlgorithmOne,
     progress: driver.Progress,
     log: Callable[[str], None],
@@ -319,9 +319,9 @@ def finish(
     """Evaluate the trained states (`progress.states`, seeds first): the returned iteration re-solved
     where the method does so, then results.json, timing.json (with `timing` added) and the plots.
     Returns the results and the evaluated states."""
-    config, env, out = run.config, run.env, Path(run.config.out)
+    config, env, out = loaded.config, loaded.env, Path(loaded.config.out)
     expert_batch, params, seeds = (
-        expert_batch_of(env, run.expert_arrays),
+        expert_batch_of(env, loaded.expert_arrays),
         icrl.dynamic_params(config),
         list(config.seeds),
     )
@@ -341,7 +341,7 @@ def finish(
     }
     write_json(out / "results.json", results)
     write_json(out / "timing.json", progress.timing() | (timing or {}))
-    write_plots(program, states, config, env, run.expert_arrays, out)
+    write_plots(program, states, config, env, loaded.expert_arrays, out)
     log(summary_table(results, progress.timing(), out))
     return results, states
 
