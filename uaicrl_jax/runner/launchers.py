@@ -42,10 +42,12 @@ def run_sweep(
         sweeps.describe(sweep, log)
         return 0
     out.mkdir(parents=True, exist_ok=True)
+    pending = []
     for group in sweep.groups:
         if sweep.done(group):
             log(f"skip {group.name}: done")
-    pending = [group for group in sweep.groups if not sweep.done(group)]
+        else:
+            pending.append(group)
     outcomes = launch(launcher, sweep, pending, log, address)
     sweeps.write_results_csv(out, sweep.grid, sweep.configs)
     unfinished = sum(outcome != "finished" for outcome in outcomes) + len(pending) - len(outcomes)
@@ -74,8 +76,8 @@ def run_group_task(spec_path: str, out: str, name: str) -> str:
 def launch(
     launcher: str, sweep: sweeps.Plan, groups: list[sweeps.Group], log: Callable[[str], None], address: str | None
 ) -> list[str]:
-    """Each group's outcome (`sweep.attempt`), run by `launcher`; a local run stops launching after SIGTERM."""
-    check(launcher, address)
+    """Each group's outcome (`sweep.attempt`), run by `launcher` (`check`ed); a local run stops
+    launching after SIGTERM."""
     if launcher == "local":
         outcomes = []
         for group in groups:

@@ -52,6 +52,11 @@ def levels(rows: list[dict[str, str]], fields: list[str]) -> list[Key]:
     return sorted(found, key=lambda key: [values.index(v) for values, v in zip(order, key)])
 
 
+def selection(row_fields: list[str], row_key: Key, column_fields: list[str], column_key: Key) -> dict[str, str]:
+    """field -> value of one table entry: its row's and its column's."""
+    return dict(zip(row_fields, row_key)) | dict(zip(column_fields, column_key))
+
+
 def values_at(rows: list[dict[str, str]], selected: dict[str, str], metric: str) -> np.ndarray:
     """The metric's numbers in the rows that match every selected field (blanks left out)."""
     chosen = [row[metric] for row in rows if all(row[f] == v for f, v in selected.items())]
@@ -80,7 +85,7 @@ def table(
     for row_key in levels(rows, row_fields):
         cells = []
         for column_key in columns:
-            selected = dict(zip(row_fields, row_key)) | dict(zip(column_fields, column_key))
+            selected = selection(row_fields, row_key, column_fields, column_key)
             found = values_at(rows, selected, metric)
             text = f"{number(found.mean())} ± {number(std_scale * found.std())}" if found.size else ""
             published = reference.lookup(selected, metric) if reference and found.size else None
@@ -134,7 +139,7 @@ def plot_against(
         for i, metric in enumerate(metrics):
             axis = axes[i, j]
             for index, row_key in enumerate(lines):
-                selected = dict(zip(row_fields, row_key)) | dict(zip(column_fields, column_key))
+                selected = selection(row_fields, row_key, column_fields, column_key)
                 found = [values_at(rows, selected | {x: text}, metric) for text in x_texts(rows, x, xs)]
                 have = [k for k, v in enumerate(found) if v.size]
                 if not have:
@@ -172,7 +177,7 @@ def plot_curves(
     fig, axes = plt.subplots(len(CURVES), len(columns), figsize=(4.2 * len(columns), 6.0), squeeze=False)
     for j, column_key in enumerate(columns):
         for index, row_key in enumerate(lines):
-            selected = dict(zip(row_fields, row_key)) | dict(zip(column_fields, column_key))
+            selected = selection(row_fields, row_key, column_fields, column_key)
             cells = {row["cell"] for row in rows if all(row[f] == v for f, v in selected.items())}
             for cell in sorted(cells):
                 metrics_file = Path(sweep_dir) / "cells" / cell / "metrics.csv"
