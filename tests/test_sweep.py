@@ -95,7 +95,7 @@ def test_a_bad_spec_gets_one_sentence_before_anything_runs(tmp_path, capsys, tex
 LAUNCHED = '[resources]\ncpus = 1\n[fixed]\n{tiny}method = "pi-lag"\n[axes]\n"env.setting" = [1, 2]\n'
 
 
-@pytest.mark.slow  # with the ray and slurm extras: `pytest -m slow -k cluster`
+@pytest.mark.slow  # with the ray and slurm extras: `pytest -m slow -k cluster -s -n 0` (submitit breaks the capture)
 @pytest.mark.parametrize("launcher", ["ray", "slurm"])
 def test_a_cluster_launcher_runs_every_group_once(tmp_path, capfd, launcher):
     """Ray (a local instance) and submitit (its local executor where there is no SLURM) run one task
