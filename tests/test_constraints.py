@@ -7,6 +7,7 @@ import pytest
 
 from uaicrl_jax.constraints import ConstraintBatch, ICRLConstraint
 from uaicrl_jax.constraints.base import join, scale_learning_rate
+from uaicrl_jax.constraints.icrl import as_cells
 
 
 def batch_of(states, num_states=6, length=4):
@@ -145,3 +146,47 @@ def test_eq8_entropy_on_out_of_distribution_steps_makes_the_model_unsure_there_a
     assert unsure_after > unsure_before + 0.1
     assert abs(on_recorded - unsure_before) < 0.02
     assert expert_cost < 0.05 and nominal_cost > 0.95
+
+
+ONE_HOT_MODELS = {
+    "icrl": ICRLConstraint(hidden=(16,), learning_rate=1e-2),
+    "bc2l": BC2LConstraint(hidden=(16,), learning_rate=1e-2),
+    "gacl": GACLDiscriminator(hidden=(16,), learning_rate=1e-2),
+    "vicrl": VICRLConstraint(hidden=(16,), learning_rate=1e-2, prior=(9.0, 1.0)),
+    "uaicrl": MCDropoutConstraint(hidden=(32,), learning_rate=1e-2, entropy_coeff=0.1),
+}
+
+
+@pytest.mark.parametrize("name", list(ONE_HOT_MODELS))
+def test_a_fit_on_one_hot_cells_equals_the_fit_on_its_steps(name):
+    # Gridworld-like batches: more steps than cells, fractional step weights (expected entries), padding
+    rng = np.random.default_rng(0)
+
+    def random_batch(trajectories, steps=12, cells=6):
+        obs = np.eye(cells, dtype=np.float32)[rng.integers(0, cells, (trajectories, steps))]
+        mask = rng.uniform(0.1, 1.0, (trajectories, steps)).astype(np.float32)
+        mask[:, steps - 3 :] = 0.0
+        obs[:, steps - 3 :] = 0.0
+        return ConstraintBatch(jnp.asarray(obs), jnp.zeros((trajectories, steps, 2)), jnp.asarray(mask))
+
+    expert, nominal = random_batch(3), random_batch(5)
+    on_cells = dataclasses.replace(ONE_HOT_MODELS[name], one_hot_inputs=True, backward_iters=20)
+    on_steps = dataclasses.replace(on_cells, one_hot_inputs=False)
+    assert on_cells.cells_suffice and not on_steps.cells_suffice
+    params, opt_state = on_cells.init(jax.random.PRNGKey(0), 6, 2)
+    fits = [model.fit(params, opt_state, expert, nominal, jax.random.PRNGKey(1)) for model in (on_cells, on_steps)]
+    (cell_params, _, cell_metrics), (step_params, _, step_metrics) = fits
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5), cell_params, step_params)
+    for metric in step_metrics:
+        np.testing.assert_allclose(cell_metrics[metric], step_metrics[metric], rtol=1e-4, atol=1e-5, err_msg=metric)
+    moved = jax.tree.map(lambda a, b: float(jnp.max(jnp.abs(a - b))), cell_params, params)
+    assert max(jax.tree.leaves(moved)) > 1e-2  # the fit did move the model
+
+
+def test_steps_as_cells_keep_each_cells_weight_and_tau_bar_noise_keeps_the_steps():
+    batch = batch_of([[0, 1, 1], [2]], length=5)
+    cells = as_cells(batch._replace(mask=batch.mask * 0.5))
+    assert cells.obs.shape == (2, 6, 6) and cells.action.shape == (2, 6, 2)
+    np.testing.assert_allclose(cells.mask, [[0.5, 1.0, 0, 0, 0, 0], [0, 0, 0.5, 0, 0, 0]])
+    noisy = MCDropoutConstraint(hidden=(4,), one_hot_inputs=True, ood_scale=1.0)
+    assert not noisy.cells_suffice and not ICRLConstraint(one_hot_inputs=True, use_action=True).cells_suffice

@@ -44,6 +44,17 @@ def importance_weights(new_log_p: jax.Array, old_log_p: jax.Array, batch: Constr
     return weights, -jnp.sum(log_weights) / count, jnp.sum(weights * log_weights) / count
 
 
+def as_cells(batch: ConstraintBatch) -> ConstraintBatch:
+    """A batch of one-hot steps (N, T, S) as its cells (N, S, S): trajectory n's step s is cell s, its
+    mask the mask its steps put on that cell, sum_t mask_t [obs_t = s]. A mask-weighted sum or mean
+    of per-step terms f(obs_t) (the likelihoods, regularisers, importance weights and entropies of
+    the models here) is the same over either batch; the fit's work then scales with S, not T."""
+    num, _, cells = batch.obs.shape
+    mask = jnp.einsum("nt,nts->ns", batch.mask, batch.obs)
+    obs = jnp.broadcast_to(jnp.eye(cells, dtype=batch.obs.dtype), (num, cells, cells))
+    return ConstraintBatch(obs, jnp.zeros((num, cells, batch.action.shape[-1]), batch.action.dtype), mask)
+
+
 @dataclasses.dataclass(frozen=True)
 class ICRLConstraint:
     uses_importance_weights: ClassVar[bool] = True  # the max-ent models reweight nominal trajectories
@@ -109,9 +120,18 @@ class ICRLConstraint:
         """Extra metrics after an update (none here)."""
         return {}
 
+    @property
+    def cells_suffice(self) -> bool:
+        """Whether the objective sees a step only through its one-hot cell, so that `as_cells` leaves it
+        unchanged: one-hot, state-only inputs (the Gridworld's c(s'))."""
+        return self.one_hot_inputs and not self.use_action
+
     def fit(self, params, opt_state, expert: ConstraintBatch, nominal: ConstraintBatch, key: jax.Array):
         """`backward_iters` full-batch steps on `loss`, with importance weights and the KL stop when
-        `importance_sampling` is on and the model uses them."""
+        `importance_sampling` is on and the model uses them; on one-hot cells (`cells_suffice`) each
+        trajectory's steps are first summed into its cells (`as_cells`)."""
+        if self.cells_suffice:
+            expert, nominal = as_cells(expert), as_cells(nominal)
         importance = None
         if self.importance_sampling and self.uses_importance_weights:
             old_log_p = self.log_feasibility(params, nominal)

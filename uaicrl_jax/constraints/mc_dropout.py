@@ -45,6 +45,11 @@ class MCDropoutConstraint(ICRLConstraint):
     def network(self) -> DropoutMLP:
         return DropoutMLP(self.hidden, 1, self.dropout_rate)
 
+    @property
+    def cells_suffice(self) -> bool:
+        """As ICRL's, unless tau_bar moves each step's inputs by its own noise (`ood_scale` > 0)."""
+        return super().cells_suffice and self.ood_scale == 0
+
     def member_probs(self, params: Any, obs: jax.Array, action: jax.Array, keys: jax.Array) -> jax.Array:
         """(M, ...) feasibility of each ensemble member (one dropout key each)."""
         return self.member_probs_of(params, self.inputs(obs, action), keys)
