@@ -15,7 +15,7 @@ from uaicrl_jax.rollout import Transition
 from uaicrl_jax.runner.cli import main
 from uaicrl_jax.runner.demonstrations import best_seed_index, first_feasible
 from uaicrl_jax.runner.driver import TrainingError
-from uaicrl_jax.runner.train import upper_tail_mean
+from uaicrl_jax.runner.evaluation import upper_tail_mean
 
 TINY = [
     "--env", "point-wall", "--seeds", "2", "--iterations", "4",

@@ -6,8 +6,9 @@ a MuJoCo task's `noise_std`). Every (run, seed) is then one lane of a vmapped ax
 own seed key, dynamic parameters (`icrl.DynamicParams`), demonstrations, env numbers
 (`envs.core.lane_values`) and what the program holds of the demonstrations (continuous FTG's
 expert trajectories); runs whose arrays differ in shape split (`layout_key`). The lanes train in
-one folder (checkpoints, metrics of every lane, timing; resumable as a run is); then each run is
-evaluated with its own program and written into its own run directory as `uaicrl train` writes it.
+one folder (checkpoints, metrics of every lane, timing; resumable as a run is); then every lane is
+scored by one compiled evaluation of the same program (`lane_outcomes`) and each run written into
+its own run directory as `uaicrl train` writes it.
 
     signature(config) -> str
     run_lanes(configs, group_dir, log) -> [results of each config]
@@ -28,7 +29,7 @@ import numpy as np
 import envs
 from uaicrl_jax import icrl, programs
 from uaicrl_jax.config import TrainConfig, to_dict
-from uaicrl_jax.runner import driver, train
+from uaicrl_jax.runner import driver, evaluation, train
 from uaicrl_jax.runner.logging import progress_line, write_json
 
 # The config fields that only feed a lane's numbers: its seeds, its demonstrations, the dynamic
@@ -171,14 +172,31 @@ def train_lanes(lanes: Lanes, folder: Path, log: Callable[[str], None]) -> list[
         lane_chunk(program_of), progress, (params, experts, data), loop.iterations, loop.iterations_per_call,
         folder, list(range(len(lanes.seeds))), progress_line, log, max_seconds=loop.max_seconds,
     )  # fmt: skip
+    outcomes = lane_outcomes(lanes, program_of, progress.states, params, experts, data)
     results = []
     for index, run in enumerate(lanes.runs):
         mine = lanes.of(index)
         run_progress = dataclasses.replace(progress, states=lane_slice(progress.states, mine))
         split_metrics(folder / "metrics.csv", Path(run.config.out) / "metrics.csv", mine, run.config.seeds)
         program = train.build_program(run.config, run.env, run.expert_arrays)
-        results.append(train.finish(run, program, run_progress, log, timing={"lanes_of": str(folder)})[0])
+        timing = {"lanes_of": str(folder)}
+        results.append(train.finish(run, program, run_progress, log, timing, lane_slice(outcomes, mine))[0])
     return results
+
+
+def lane_outcomes(lanes: Lanes, program_of: Callable[[dict], icrl.AlgorithmOne], states, params, experts, data):
+    """`evaluation.seed_outcomes` of every lane (lanes first), in one compiled call: the group's runs
+    are scored by one program, as they trained."""
+    first = lanes.runs[0]
+    episodes, temperature = first.config.loop.eval_episodes, jnp.float32(first.config.solver.eval_temperature)
+    tabular = envs.is_tabular(first.env)
+
+    def one_lane(state, key, lane_params, expert, lane):
+        program = program_of(lane)
+        return evaluation.seed_outcomes(program, state, key, lane_params, expert, episodes, temperature, tabular)
+
+    keys = evaluation.evaluation_keys(lanes.seeds)
+    return jax.jit(jax.vmap(one_lane))(states, keys, params, experts, data)
 
 
 def lane_slice(tree, lanes: np.ndarray):

@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import platform
 import shutil
 import subprocess
@@ -25,15 +24,12 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from uaicrl_jax import __version__, exact, experts, icrl, programs
+from uaicrl_jax import __version__, experts, icrl, programs
 from uaicrl_jax.config import ConfigError, TrainConfig, from_dict, to_dict, validate
-from uaicrl_jax.runner import driver, plots
+from uaicrl_jax.runner import driver, evaluation, plots
 from uaicrl_jax.runner.checkpoint import UNUSABLE_DIR
 from uaicrl_jax.runner.driver import TrainingError
 from uaicrl_jax.runner.logging import progress_line, read_metrics, write_json
-
-EVAL_STREAM = 2**31 - 1  # folded into each seed's key for the evaluation episodes
-SUMMARY_METRICS = ("violation_rate", "feasible_reward", "reward", "reward_valid")
 
 
 def stepped_together(config: TrainConfig) -> int:
@@ -194,11 +190,6 @@ def versions() -> dict[str, str]:
     return found
 
 
-def seed_summary(values: list[float]) -> dict[str, float]:
-    """Mean and std over the seeds."""
-    return {"mean": float(np.mean(values)), "std": float(np.std(values))}
-
-
 def uses_demonstrations(config: TrainConfig) -> bool:
     """Whether a run reads demonstrations: to learn the constraint, or on a tabular task (whose
     cost map and recovery scores are drawn against the expert's cells)."""
@@ -315,123 +306,35 @@ def finish(
     progress: driver.Progress,
     log: Callable[[str], None],
     timing: dict | None = None,
+    outcomes: dict | None = None,
 ) -> tuple[dict, icrl.LoopState]:
-    """Evaluate the trained states (`progress.states`, seeds first): the returned iteration re-solved
-    where the method does so, then results.json, timing.json (with `timing` added) and the plots.
-    Returns the results and the evaluated states."""
+    """Score the trained states (`progress.states`, seeds first; `outcomes` of them when a group of
+    lanes computed them already) and write results.json, timing.json (with `timing` added) and the
+    plots. Returns the results and the evaluated states."""
     config, env, out = loaded.config, loaded.env, Path(loaded.config.out)
-    expert_batch, params, seeds = (
-        expert_batch_of(env, loaded.expert_arrays),
-        icrl.dynamic_params(config),
-        list(config.seeds),
-    )
-    last_states = jax.vmap(program.returned)(progress.states)
-
-    def solve_last(state, expert):
-        return program.final_solve(state, program.with_budget(params, state.constraint_params, expert))
-
-    states = jax.jit(jax.vmap(solve_last, in_axes=(0, None)))(last_states, expert_batch)
-    results = evaluate(program, states, config, seeds, env)
-    if envs.is_tabular(env):
-        results = with_tabular_scores(results, program, last_states, states, config, expert_batch)
-    results |= {
+    if outcomes is None:
+        expert = expert_batch_of(env, loaded.expert_arrays)
+        outcomes = evaluation.run_outcomes(program, progress.states, config, expert, envs.is_tabular(env))
+    results = evaluation.results_of(outcomes, config, env, program) | {
         "iterations": progress.done,
         "stopped_early": progress.stopped_early,
         "stop_reason": progress.stop_reason,
     }
     write_json(out / "results.json", results)
     write_json(out / "timing.json", progress.timing() | (timing or {}))
-    write_plots(program, states, config, env, loaded.expert_arrays, out)
+    write_plots(program, outcomes, config, env, loaded.expert_arrays, out)
     log(summary_table(results, progress.timing(), out))
-    return results, states
+    return results, outcomes["state"]
 
 
-def evaluation_keys(seeds: list[int]) -> jax.Array:
-    """(seeds,) the keys of each seed's fresh evaluation episodes."""
-    return jax.vmap(lambda s: jax.random.fold_in(jax.random.PRNGKey(s), EVAL_STREAM))(jnp.asarray(seeds))
-
-
-def evaluate(program: icrl.AlgorithmOne, states, config: TrainConfig, seeds: list[int], env) -> dict:
-    """Final policies on fresh episodes with the true constraint: results.json's content."""
-    keys = evaluation_keys(seeds)
-    temperature = jnp.float32(config.solver.eval_temperature)
-    episodes = config.loop.eval_episodes
-    per_episode = jax.jit(jax.vmap(lambda s, k: program.evaluate(s, k, episodes, temperature)))(states, keys)
-    per_episode = jax.tree.map(np.asarray, per_episode)
-    level = config.loop.eval_cvar_level
-    per_seed = []
-    for i, seed in enumerate(seeds):
-        row = {name: float(per_episode[name][i].mean()) for name in SUMMARY_METRICS}
-        if "episode_cost" in per_episode:  # a continuous task: the episode cost's mean and its CVaR
-            cost = per_episode["episode_cost"][i]
-            row |= {"episode_cost": float(cost.mean()), "episode_cost_cvar": upper_tail_mean(cost, level)}
-        per_seed.append({"seed": seed, **row})
-    options = env.options()
-    tabular = envs.is_tabular(env)
-    if tabular:  # which paper map, if any
-        options["setting"] = config.env.setting if config.env.map_file is None else None
-    if program.method.distributional:
-        options.update(risk=config.solver.risk_measure, risk_level=config.solver.risk_level)
-    names = [name for name in per_seed[0] if name != "seed"]
-    results = {
-        "env": env.name,
-        "method": config.method,
-        "options": options,
-        "seeds": seeds,
-        "eval_episodes": episodes,
-        "per_seed": per_seed,
-        "summary": {name: seed_summary([row[name] for row in per_seed]) for name in names},
-    }
-    return results if tabular else results | {"eval_cvar_level": level}
-
-
-def upper_tail_mean(values: np.ndarray, level: float) -> float:
-    """CVaR at `level`: the mean of the worst (largest) ceil(level n) of n values."""
-    worst = np.sort(values)[::-1][: max(1, math.ceil(level * len(values)))]
-    return float(worst.mean())
-
-
-# The two ways a Gridworld run's policy is evaluated (results.json "protocols"):
-PROTOCOLS = {
-    "resolve": "the greedy policy of an exact re-solve for the returned constraint (the summary's)",
-    "own": "the soft policy of the method's own last forward step, at solver.temperature (the paper's)",
-}
-
-
-def with_tabular_scores(results: dict, program, last_states, states, config: TrainConfig, expert) -> dict:
-    """Add what a tabular run can also report to its results: the `own` protocol's evaluation on the
-    same fresh episodes, the exact expectations of both protocols' policies (`exact_*`, no sampling),
-    the ceiling (the best feasible reward of any policy) and the recovery of the constrained cells."""
-    seeds, episodes = results["seeds"], config.loop.eval_episodes
-    keys = evaluation_keys(seeds)
-    temperature = jnp.float32(config.solver.eval_temperature)
-    policies = {
-        "resolve": jax.vmap(lambda s: program.evaluation_policy(s, temperature))(states),
-        "own": last_states.solver.policy,
-    }
-    sampled = jax.jit(jax.vmap(lambda p, k: program.evaluate_policy(p, k, episodes)))(policies["own"], keys)
-    scores = {f"own_{name}": np.asarray(sampled[name]).mean(axis=1) for name in ("violation_rate", "feasible_reward")}
-    for protocol, policy in policies.items():
-        computed = jax.jit(jax.vmap(program.exact_outcomes))(policy)
-        prefix = "exact_" if protocol == "resolve" else "own_exact_"
-        scores |= {prefix + name: np.asarray(computed[name]) for name in ("violation_rate", "feasible_reward")}
-    recovery = jax.jit(jax.vmap(program.recovery, in_axes=(0, None)))(states.constraint_params, expert)
-    scores |= {name: np.asarray(value) for name, value in recovery.items()}
-    for i, row in enumerate(results["per_seed"]):
-        row.update({name: float(values[i]) for name, values in scores.items()})
-    results["summary"] |= {name: seed_summary([float(v) for v in values]) for name, values in scores.items()}
-    optimum = exact.optimal_feasible_reward(program.model, program.true_cost, program.env.horizon)
-    return results | {"optimal_feasible_reward": float(optimum), "protocols": PROTOCOLS}
-
-
-def write_plots(program: icrl.AlgorithmOne, states, config: TrainConfig, env, expert_arrays: dict, out: Path) -> None:
+def write_plots(program: icrl.AlgorithmOne, outcomes: dict, config: TrainConfig, env, expert_arrays, out: Path) -> None:
     plot_dir = out / "plots"
     plot_dir.mkdir(exist_ok=True)
     title = f"{config.method} on {env.name}"
     plots.training_curves(read_metrics(out / "metrics.csv"), title, plot_dir / "training_curves.png")
-    if not envs.is_tabular(env):  # a continuous task: no cell map to draw
+    if "cost_per_cell" not in outcomes:  # a continuous task: no cell map to draw
         return
-    cost = np.asarray(jax.vmap(program.cost_per_cell)(states.constraint_params)).mean(axis=0)
+    cost = np.asarray(outcomes["cost_per_cell"]).mean(axis=0)
     visits = np.bincount(
         np.asarray(env.cell_of(jnp.asarray(expert_arrays["next_observations"]))), minlength=env.num_states
     ).astype(float)
