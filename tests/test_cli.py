@@ -93,3 +93,18 @@ def test_config_round_trip_and_overrides():
         override(TrainConfig(), ["method"])
     with pytest.raises(ConfigError, match="no config section 'nope'"):
         override(TrainConfig(), ["nope.x=1"])
+
+
+def test_bench_icrl_times_the_phases_of_a_gridworld_iteration(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    tiny = ["loop.nominal_episodes=4", "constraint.backward_iters=2", "solver.iterations=2", "expert.episodes=3"]
+    argv = ["bench", "icrl", "--env", "gridworld", "--method", "icrl", "--seeds", "2", "--repeats", "1",
+            "--json", str(out), *[arg for value in tiny for arg in ("--set", value)]]  # fmt: skip
+    assert main(argv) == 0
+    result = json.loads(out.read_text())
+    assert list(result["phases"]) == ["init", "forward", "sample", "augment", "backward", "iteration"]
+    assert all(t["run_s"] > 0 and t["compile_s"] > 0 for t in result["phases"].values())
+    assert result["env_steps_per_iteration"] == 2 * 4 * 50  # seeds x nominal episodes x horizon (a model-based solve)
+    # per seed: the 3 demonstrations, and the replay buffer's 200 slots (the default) as nominal ones
+    assert result["fitted_trajectories"] == {"expert": 3, "nominal": 200}
+    assert "iterations would take about" in capsys.readouterr().out

@@ -253,4 +253,4 @@ def test_bench_icrl_times_every_phase_of_an_iteration(expert_file, tmp_path, cap
     assert result["projected_run_s"] == pytest.approx(expected)
     assert "iterations would take about" in capsys.readouterr().out
     assert main(["bench", "icrl", "--env", "point-wall", "--method", "ppo-lag", "--expert", str(expert_file)]) == 2
-    assert "bench icrl times an ICRL-family method on a continuous task, not 'ppo-lag'" in capsys.readouterr().err
+    assert "bench icrl times an ICRL-family method (gacl, bc2l, icrl" in capsys.readouterr().err

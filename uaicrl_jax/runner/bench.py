@@ -279,7 +279,8 @@ def print_train_result(result: dict[str, Any], out: str | None) -> None:
 
 
 def bench_icrl(config, repeats: int) -> dict[str, Any]:
-    """Per-phase times of one ICRL iteration of `config` (a TrainConfig on a continuous task)."""
+    """Per-phase times of one ICRL iteration of `config` (a TrainConfig of an ICRL-family method)."""
+    import envs
     from uaicrl_jax import experts, icrl
     from uaicrl_jax.runner.train import build_program, make_env, seed_keys
 
@@ -309,7 +310,8 @@ def bench_icrl(config, repeats: int) -> dict[str, Any]:
     phase("backward", fit, (states.constraint_params, states.constraint_opt_state, expert_sets, nominal_sets, keys))
     phase("iteration", program.chunk(1), (states, params, expert))
     seeds, ppo, loop = len(config.seeds), config.ppo, config.loop
-    env_steps = seeds * (loop.forward_updates * ppo.num_envs * ppo.rollout_steps + loop.nominal_episodes * env.horizon)
+    forward_steps = 0 if envs.is_tabular(env) else loop.forward_updates * ppo.num_envs * ppo.rollout_steps  # a model
+    env_steps = seeds * (forward_steps + loop.nominal_episodes * env.horizon)
     iteration_s = phases["iteration"]["run_s"]
     return {
         "env": env.name, "method": config.method, "seeds": seeds, "phases": phases,

@@ -24,6 +24,7 @@ from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, tr
 EXPERT_EPISODES = {"blocked-halfcheetah": 10}  # Table B.1: 10 HalfCheetah, 50 other MuJoCo tasks
 
 FORWARD_METHODS = tuple(name for name in METHODS if not icrl.METHODS[name].learns_cost)
+ICRL_METHODS = tuple(name for name in METHODS if icrl.METHODS[name].learns_cost)
 USER_ERRORS = (ConfigError, TrainingError, experts.ExpertDataError, ValueError)
 
 
@@ -156,10 +157,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench_train.add_argument("--compare-brax", action="store_true", help="also time Brax's PPO on the same env")
     bench_train.add_argument("--impl", default="jax", choices=envs.IMPLS, help="MJX's implementation (jax)")
     bench_train.add_argument("--json", help="write the result here (default: print it)")
-    bench_icrl = bench.add_parser("icrl", help="time of each phase of an ICRL iteration on a continuous task")
-    bench_icrl.add_argument("--env", required=True, help="a continuous task, e.g. blocked-halfcheetah")
+    bench_icrl = bench.add_parser("icrl", help="time of each phase of an ICRL iteration")
+    bench_icrl.add_argument("--env", required=True, help="a task, e.g. blocked-halfcheetah or gridworld")
     bench_icrl.add_argument("--method", default="uaicrl", help="an ICRL-family method (default: uaicrl)")
-    bench_icrl.add_argument("--expert", required=True, help="expert .npz from `uaicrl expert`")
+    bench_icrl.add_argument("--expert", help="expert .npz from `uaicrl expert` (the Gridworld: made and cached)")
     bench_icrl.add_argument("--noise", type=float, default=0.1, help="transition noise sigma (default: 0.1)")
     bench_icrl.add_argument("--seeds", type=int, default=4, help="seeds, vmapped (default: 4)")
     bench_icrl.add_argument("--repeats", type=int, default=2, help="timed runs per phase; the best is reported (2)")
@@ -172,11 +173,14 @@ def run_bench(args: argparse.Namespace) -> None:
     from uaicrl_jax.runner import bench
 
     if args.target == "icrl":
-        if not is_continuous(args.env) or not learns_cost(args.method):
-            raise ConfigError(
-                f"bench icrl times an ICRL-family method on a continuous task, not {args.method!r} on {args.env!r}"
-            )
-        start = icrl_preset(args.method, args.env, args.noise, seeds=tuple(range(args.seeds)))
+        if not learns_cost(args.method):
+            methods = ", ".join(ICRL_METHODS)
+            raise ConfigError(f"bench icrl times an ICRL-family method ({methods}), not {args.method!r}")
+        seeds = tuple(range(args.seeds))
+        if is_continuous(args.env):
+            start = icrl_preset(args.method, args.env, args.noise, seeds=seeds)
+        else:  # the Gridworld's defaults; its demonstrations are made and cached as a run's
+            start = assign(method_defaults(args.method), {"env.name": args.env, "seeds": seeds})
         config = override(assign(start, {"expert.path": args.expert}), args.set)
         bench.print_icrl_result(bench.bench_icrl(config, args.repeats), args.json)
         return
