@@ -17,12 +17,13 @@ import argparse
 import time
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 
 import envs
-from experiments.noise_sweep import optimum
-from experiments.table2 import run_cell
-from uaicrl_jax import experts
+from uaicrl_jax import exact, experts, tabular
+from uaicrl_jax.config import method_config
+from uaicrl_jax.runner.train import train
 
 OVER_THE_TOP = "S......\n.......\nXXXXX..\nXXXXX..\nXXXXX..\n.......\n......G"  # setting 2, left side walled
 
@@ -35,6 +36,19 @@ def two_route_demonstrations(out: Path, rate: float, per_route: int = 10) -> Pat
     top, _ = experts.generate(envs.make("gridworld", map_file=variant, random_rate=rate), per_route, seed=1)
     arrays = {key: np.concatenate([left[key], top[key]]) for key in left}
     return experts.save(out / "two_routes.npz", arrays, {**meta, "count": 2 * per_route})
+
+
+def optimum(setting: int, rate: float) -> float:
+    """The best expected feasible reward of any policy with the true constraint (computed)."""
+    env = envs.make("gridworld", setting=setting, random_rate=rate)
+    return float(exact.optimal_feasible_reward(tabular.model_of(env), jnp.asarray(env.constrained_cells), env.horizon))
+
+
+def run_cell(method: str, rate: float, seeds: int, out: Path, extra: tuple[str, ...]) -> dict:
+    """One method on setting 2 at `rate` with `seeds` seeds into `out` (replaced), `extra` set on top."""
+    fields = ["env.setting=2", f"env.random_rate={rate}", f"seeds={','.join(map(str, range(seeds)))}"]
+    config = method_config(method, [*fields, f"out={out}", "overwrite=true", *extra])
+    return train(config, log=lambda _: None)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -57,7 +71,7 @@ def main(argv: list[str] | None = None) -> None:
     for method in args.methods:
         start = time.perf_counter()
         extra = (f"expert.path={demonstrations}", *args.set)
-        cell = run_cell(method, 2, args.rate, args.seeds, args.out / "runs", rerun=True, extra=extra)
+        cell = run_cell(method, args.rate, args.seeds, args.out / "runs" / f"s2-p{args.rate:g}" / method, extra)
         rewards = [seed["exact_feasible_reward"] for seed in cell["per_seed"]]
         good = sum(reward >= 0.8 * best for reward in rewards)
         lines.append(

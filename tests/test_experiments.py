@@ -1,37 +1,33 @@
-"""The Gridworld grid scripts' bookkeeping, with training replaced by a stub (no compiles)."""
+"""The paper's experiments as sweep specs (experiments/*.toml): their cells and programs, planned
+without training anything."""
 
 from __future__ import annotations
 
-from experiments import table2
+from pathlib import Path
+
+import pytest
+
+from uaicrl_jax.runner import sweep
+
+EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 
 
-def test_table2_trains_each_cell_once_with_rerun(tmp_path, monkeypatch):
-    """pi-lag is both the ceiling and a row: with --rerun it is trained once per (rate, setting)."""
-    trained = []
-
-    def fake_train(config, log=None):
-        trained.append((config.method, config.env.setting, config.env.random_rate))
-        return {"summary": {key: {"mean": 0.5, "std": 0.1} for key in table2.REPORTED}}
-
-    monkeypatch.setattr(table2, "train", fake_train)
-    table2.main(["--rerun", "--seeds", "1", "--methods", "icrl", "pi-lag", "--settings", "1", "--rates", "0.01",
-                 "--out", str(tmp_path)])  # fmt: skip
-    assert sorted(trained) == [("icrl", 1, 0.01), ("pi-lag", 1, 0.01)]
-    assert "| pi-lag |" in (tmp_path / "table2.md").read_text()
+@pytest.mark.parametrize(
+    "spec, cells, programs",
+    [("table2", 48, 24), ("table2_authors", 48, 24), ("noise_sweep", 120, 24), ("table_d1", 105, 35), ("fig5", 3, 3)],
+)
+def test_each_paper_spec_plans_its_cells_as_few_programs(spec, cells, programs, tmp_path):
+    """Numbers (p_s, sigma, seeds, demonstrations) are lanes: one program per method and map or task."""
+    planned = sweep.plan(EXPERIMENTS / f"{spec}.toml", tmp_path)
+    assert (len(planned.grid), len(planned.groups)) == (cells, programs)
+    methods_of = {tuple(sorted({planned.configs[i].method for i in group.members})) for group in planned.groups}
+    assert all(len(methods) == 1 for methods in methods_of)
 
 
-def test_the_authors_solver_runs_every_cell_with_their_settings_apart_from_ours(tmp_path, monkeypatch):
-    """`--solver authors` trains with sampled backups, gamma 0.7 and their multiplier, in its own
-    run directories and output files; the default tables are left alone."""
-    trained = []
-
-    def fake_train(config, log=None):
-        trained.append((config.solver.backup, config.solver.gamma, config.solver.lagrange_max, config.out))
-        return {"summary": {key: {"mean": 0.5, "std": 0.1} for key in table2.REPORTED}}
-
-    monkeypatch.setattr(table2, "train", fake_train)
-    table2.main(["--solver", "authors", "--seeds", "1", "--methods", "icrl", "--settings", "1", "--rates", "0.01",
-                 "--out", str(tmp_path)])  # fmt: skip
-    assert {row[:3] for row in trained} == {("sampled", 0.7, 1.0)}
-    assert all(f"{tmp_path}/runs-authors/" in row[3] for row in trained)
-    assert (tmp_path / "table2_authors.md").is_file() and not (tmp_path / "table2.md").exists()
+def test_the_authors_spec_runs_every_cell_with_their_gridworld_solver(tmp_path):
+    planned = sweep.plan(EXPERIMENTS / "table2_authors.toml", tmp_path)
+    solvers = {(c.solver.backup, c.solver.gamma, c.solver.temperature, c.solver.lagrange_max) for c in planned.configs}
+    assert solvers == {("sampled", 0.7, 0.0, 1.0)}
+    assert {c.loop.selection for c in planned.configs} == {"last"}
+    ours = sweep.plan(EXPERIMENTS / "table2.toml", tmp_path)
+    assert {(c.solver.backup, c.solver.gamma) for c in ours.configs} == {("exact", 0.99)}

@@ -281,19 +281,3 @@ def test_selection_returns_the_iteration_whose_policy_best_reproduces_the_demons
     without = dataclasses.replace(program, selection="last")
     last = without.init(jax.random.PRNGKey(0), expert)
     assert last.selected is None and without.returned(last) is last
-
-
-def test_noise_sweep_table_and_figure_from_rows(tmp_path):
-    from experiments import noise_sweep
-
-    rows = []
-    for method, level in (("icrl", 0.5), ("uaicrl", 0.7)):
-        for rate in (0.01, 0.1):
-            row = {"method": method, "setting": 3, "random_rate": rate, "optimum": 0.9 - rate}
-            for key, _ in noise_sweep.COLUMNS:
-                row[f"{key}_mean"], row[f"{key}_std"] = level - rate, 0.1
-            rows.append(row)
-    table = noise_sweep.markdown(rows, ["icrl", "uaicrl"], [3], [0.01, 0.1])
-    assert "| optimum | 0.890 | 0.800 |" in table and "| uaicrl | 0.690 ± 0.100 | 0.600 ± 0.100 |" in table
-    noise_sweep.figure(rows, ["icrl", "uaicrl"], [3], tmp_path / "sweep.png")
-    assert (tmp_path / "sweep.png").stat().st_size > 10_000

@@ -85,6 +85,7 @@ def run_outcomes(program: icrl.AlgorithmOne, states, config: TrainConfig, expert
 
 
 def seed_summary(values: list[float]) -> dict[str, float]:
+    """Mean and std over the seeds."""
     return {"mean": float(np.mean(values)), "std": float(np.std(values))}
 
 

@@ -68,30 +68,3 @@ def cost_map(env, cost_per_cell: np.ndarray, visits: np.ndarray, title: str, pat
     draw_grid(axes[0], visits.reshape(shape), grid, "true constraint (X), expert visits", max(visits.max(), 1e-9))
     draw_grid(axes[1], cost_per_cell.reshape(shape), grid, title)
     return save(fig, path)
-
-
-def method_curves(tables: dict, settings, methods, title: str, path: Path) -> Path:
-    """Violation rate (top) and feasible reward (bottom) per setting, one line per method (Fig. D.1/D.2).
-
-    tables: (setting, method) -> metrics table (name -> (iterations, seeds)).
-    """
-    fig, axes = plt.subplots(2, len(settings), figsize=(4.2 * len(settings), 6.0), squeeze=False)
-    for column, setting in enumerate(settings):
-        for index, method in enumerate(methods):
-            table = tables.get((setting, method))
-            if table is None:
-                continue
-            iterations = table["iteration"][:, 0]
-            for row, name in enumerate(("train/violation_rate", "train/feasible_reward")):
-                values = table[name]
-                axes[row, column].plot(iterations, values.mean(axis=1), color=f"C{index}", label=method)
-                axes[row, column].fill_between(
-                    iterations, values.min(axis=1), values.max(axis=1), color=f"C{index}", alpha=0.12
-                )
-        axes[0, column].set_title(f"setting {setting}", fontsize=10)
-        axes[1, column].set_xlabel("ICRL iteration")
-    axes[0, 0].set_ylabel("constraint violation rate")
-    axes[1, 0].set_ylabel("feasible reward")
-    axes[0, -1].legend(fontsize=7, loc="upper right")
-    fig.suptitle(f"{title} (training episodes; mean, min-max over seeds)", fontsize=10)
-    return save(fig, path)
