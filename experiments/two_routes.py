@@ -17,11 +17,10 @@ import argparse
 import time
 from pathlib import Path
 
-import jax.numpy as jnp
 import numpy as np
 
 import envs
-from uaicrl_jax import exact, experts, tabular
+from uaicrl_jax import experts
 from uaicrl_jax.config import method_config
 from uaicrl_jax.runner.train import train
 
@@ -36,12 +35,6 @@ def two_route_demonstrations(out: Path, rate: float, per_route: int = 10) -> Pat
     top, _ = experts.generate(envs.make("gridworld", map_file=variant, random_rate=rate), per_route, seed=1)
     arrays = {key: np.concatenate([left[key], top[key]]) for key in left}
     return experts.save(out / "two_routes.npz", arrays, {**meta, "count": 2 * per_route})
-
-
-def optimum(setting: int, rate: float) -> float:
-    """The best expected feasible reward of any policy with the true constraint (computed)."""
-    env = envs.make("gridworld", setting=setting, random_rate=rate)
-    return float(exact.optimal_feasible_reward(tabular.model_of(env), jnp.asarray(env.constrained_cells), env.horizon))
 
 
 def run_cell(method: str, rate: float, seeds: int, out: Path, extra: tuple[str, ...]) -> dict:
@@ -61,23 +54,25 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     demonstrations = two_route_demonstrations(args.out, args.rate)
-    best = optimum(2, args.rate)
+    rows = []
+    for method in args.methods:
+        start = time.perf_counter()
+        extra = (f"expert.path={demonstrations}", *args.set)
+        cell = run_cell(method, args.rate, args.seeds, args.out / "runs" / f"s2-p{args.rate:g}" / method, extra)
+        best = cell["optimal_feasible_reward"]  # the same map and rate in every cell
+        rewards = [seed["exact_feasible_reward"] for seed in cell["per_seed"]]
+        good = sum(reward >= 0.8 * best for reward in rewards)
+        rows.append(
+            f"| {method} | {', '.join(f'{r:.3f}' for r in rewards)} | {np.mean(rewards):.3f} | "
+            f"{good} of {len(rewards)} | {time.perf_counter() - start:.0f} |"
+        )
     lines = [
         f"Setting 2, p_s = {args.rate:g}, demonstrations on two routes; exact optimum {best:.3f}.",
         "",
         "| method | feasible reward (exact), per seed | mean | seeds at >= 0.8 of the optimum | seconds |",
         "|---|---|---:|---:|---:|",
+        *rows,
     ]
-    for method in args.methods:
-        start = time.perf_counter()
-        extra = (f"expert.path={demonstrations}", *args.set)
-        cell = run_cell(method, args.rate, args.seeds, args.out / "runs" / f"s2-p{args.rate:g}" / method, extra)
-        rewards = [seed["exact_feasible_reward"] for seed in cell["per_seed"]]
-        good = sum(reward >= 0.8 * best for reward in rewards)
-        lines.append(
-            f"| {method} | {', '.join(f'{r:.3f}' for r in rewards)} | {np.mean(rewards):.3f} | "
-            f"{good} of {len(rewards)} | {time.perf_counter() - start:.0f} |"
-        )
     (args.out / "two_routes.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
