@@ -16,6 +16,7 @@ from typing import Any, Callable
 from envs.core import ConstrainedEnv, ContinuousEnv, State, TabularEnv, lane_values, on_lane
 from envs.gridworld import GridMap, Gridworld, MapError, make_gridworld, parse_map
 from envs.mujoco_options import BACKENDS, IMPLS, LINE_SEARCHES, MUJOCO_TASKS, SOLVER_LOOPS, mujoco_options
+from envs.point_ledge import PointLedge
 from envs.point_wall import PointWall
 
 KINDS = ("tabular", "continuous")  # which solver family runs a task
@@ -62,6 +63,14 @@ def gridworld_options(section: Any) -> dict[str, Any]:
     )  # fmt: skip
 
 
+def point_ledge_options(section: Any) -> dict[str, Any]:
+    """point-ledge's options: its transition noise sigma and, if given, its episode length."""
+    if section.noise_mode != "gaussian":
+        raise ValueError(f"env.noise_mode={section.noise_mode!r}: point-ledge's transition noise is gaussian only")
+    horizon = {} if section.time_limit is None else {"horizon": section.time_limit}
+    return {"noise_std": section.noise_std} | horizon
+
+
 @dataclasses.dataclass(frozen=True)
 class Entry:
     factory: Callable[..., ConstrainedEnv]
@@ -85,6 +94,7 @@ def _make_mujoco(name: str) -> Callable[..., Any]:
 _REGISTRY: dict[str, Entry] = {
     "gridworld": Entry(make_gridworld, "tabular", gridworld_options, lane_options=("random_rate",)),
     "point-wall": Entry(PointWall, "continuous", no_options),
+    "point-ledge": Entry(PointLedge, "continuous", point_ledge_options, lane_options=("noise_std",)),
 } | {
     name: Entry(_make_mujoco(name), "continuous", mujoco_options, lane_options=("noise_std",)) for name in MUJOCO_TASKS
 }

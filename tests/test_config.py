@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from uaicrl_jax.config import RANGES, ConfigError, TrainConfig, numeric_fields, validate
+from uaicrl_jax.config import RANGES, ConfigError, TrainConfig, from_dict, numeric_fields, validate
 from uaicrl_jax.presets import preset
 
 # the defaults, and a forward-solver preset (its PPO section is the one a run on the task resolves)
@@ -54,3 +54,12 @@ def test_a_value_outside_a_fields_range_or_not_finite_is_refused_naming_the_fiel
     text = str(refused.value)
     short = name.rsplit(".", 1)[-1]
     assert "\n" not in text and any(n in text for n in (name, short, short.replace("_", " "))), text
+
+
+def test_a_config_recorded_before_a_field_existed_loads_with_the_value_it_ran_with():
+    """DLPO's critic torso became an option (default mlp) after runs had been recorded with the
+    LayerNorm torso: their config.json, without the field, reruns and resumes as they ran."""
+    recorded = dataclasses.asdict(preset("dlpo", "blocked-halfcheetah"))
+    assert from_dict(TrainConfig, recorded).ppo.quantile_torso == "mlp"  # a current file keeps its value
+    del recorded["ppo"]["quantile_torso"]
+    assert from_dict(TrainConfig, recorded).ppo.quantile_torso == "layernorm"

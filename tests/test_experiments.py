@@ -14,7 +14,14 @@ EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 
 @pytest.mark.parametrize(
     "spec, cells, programs",
-    [("table2", 48, 24), ("table2_authors", 48, 24), ("noise_sweep", 120, 24), ("table_d1", 105, 35), ("fig5", 3, 3)],
+    [
+        ("table2", 48, 24),
+        ("table2_authors", 48, 24),
+        ("noise_sweep", 120, 24),
+        ("table_d1", 105, 35),
+        ("fig5", 3, 3),
+        ("fig5_cpu", 5, 5),
+    ],
 )
 def test_each_paper_spec_plans_its_cells_as_few_programs(spec, cells, programs, tmp_path):
     """Numbers (p_s, sigma, seeds, demonstrations) are lanes: one program per method and map or task."""

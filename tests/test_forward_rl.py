@@ -72,6 +72,20 @@ def test_quantile_heads_never_cross(head):
     assert bool(jnp.all(jnp.diff(quantiles, axis=-1) >= 0.0))
 
 
+@pytest.mark.parametrize("head", [SplineQuantiles, PlainQuantiles])
+def test_a_layernorm_torso_starts_blind_to_how_far_a_state_lies_the_mlp_torso_does_not(head):
+    """LayerNorm(W (c x)) = LayerNorm(W x) for c > 0 while the Dense biases are 0 (at init): the
+    authors' torso gives a state and its multiples the same quantiles, so its first values cannot
+    grade the distance past a constraint's boundary; the default ReLU torso's grow with it."""
+    near = jnp.array([[-0.8, -0.6]])
+    far = jnp.concatenate([near * 2.0, near * 5.0])
+    for torso, blind in (("layernorm", True), ("mlp", False)):
+        critic = head(16, 8, (32, 32), torso) if head is SplineQuantiles else head(16, (32, 32), torso)
+        params = critic.init(jax.random.key(0), near)
+        gap = float(jnp.max(jnp.abs(critic.apply(params, far) - critic.apply(params, near))))
+        assert (gap < 1e-4) if blind else (gap > 0.05), (torso, gap)
+
+
 CHAIN_SAMPLES = np.random.default_rng(0).uniform(size=200_000) + 0.9 * (
     np.random.default_rng(1).uniform(size=200_000) < 0.3
 )

@@ -17,6 +17,7 @@ from typing import Any
 import envs
 from uaicrl_jax import constraints
 from uaicrl_jax.ppo_lag import COST_CRITICS, PPOConfig
+from uaicrl_jax.quantile_critic import TORSOS
 from uaicrl_jax.risk import check_risk
 
 METHODS = ("pi", "pi-lag", "dlpo", "gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda", "ppo",
@@ -250,6 +251,7 @@ def ppo_checks(ppo: PPOConfig) -> list[tuple[bool, str]]:
     """(allowed, the sentence if not) of the forward solver section's values that `RANGES` does not bound."""
     return [
         (ppo.cost_critic in COST_CRITICS, f"cost_critic {ppo.cost_critic!r} is not one of {', '.join(COST_CRITICS)}"),
+        (ppo.quantile_torso in TORSOS, f"quantile_torso {ppo.quantile_torso!r} is not one of {', '.join(TORSOS)}"),
         (ppo.multiplier_rule in ("ascent", "pid"), f"multiplier_rule {ppo.multiplier_rule!r} is not ascent or pid"),
         (ppo.minibatches < 1 or (ppo.num_envs * ppo.rollout_steps) % ppo.minibatches == 0,
          f"num_envs x rollout_steps = {ppo.num_envs * ppo.rollout_steps} is not divisible by "
@@ -375,12 +377,18 @@ def _coerce(value: Any, annotation: Any, where: str) -> Any:
     return value
 
 
+# Fields added after runs were recorded whose new default differs from what those runs used: a
+# config.json without the field ran with this value, so a rerun or resume of it builds the same program.
+RECORDED_BEFORE: dict[type, dict[str, Any]] = {PPOConfig: {"quantile_torso": "layernorm"}}
+
+
 def from_dict(cls: type, data: dict, where: str = "config") -> Any:
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
     if unknown:
         raise ConfigError(f"{where} has no field {sorted(unknown)[0]!r}; fields are {', '.join(sorted(names))}")
+    data = RECORDED_BEFORE.get(cls, {}) | data
     values = {key: _coerce(value, hints[key], f"{where}.{key}") for key, value in data.items()}
     return cls(**values)
 

@@ -12,9 +12,9 @@ extra rollout; `solver/ratio_deviation` (the largest |ratio - 1|) and `solver/cl
 how far the minibatches' importance ratios are from 1.
 
 The cost critic is a scalar value (PPO-Lag; regressed on the cost GAE returns) or N quantiles of
-the cost return Z(s) (DLPO; spline or plain head, regressed by quantile-Huber on the one-step
-distributional Bellman targets), whose risk rho(Z(s)) (expectation, CVaR, VaR, Wang, EVaR) is the
-baseline of the cost GAE, as in Alg. 2. The cost is the env's true cost, or any
+the cost return Z(s) (DLPO; spline or plain head on a ReLU torso, `quantile_critic`, regressed by
+quantile-Huber on the one-step distributional Bellman targets), whose risk rho(Z(s)) (expectation,
+CVaR, VaR, Wang, EVaR) is the baseline of the cost GAE, as in Alg. 2. The cost is the env's true cost, or any
 `cost_fn(cost_params, obs, action, next_obs)` (the learned cost of the ICRL loop, its parameters
 passed to each `update(state, cost_params)`), computed inside the rollout; the ICRL loop may pass
 the budget too (`update(state, cost_params, budget)`).
@@ -49,6 +49,7 @@ class PPOConfig:
     critic_hidden: tuple[int, ...] = (64, 64)
     cost_critic_hidden: tuple[int, ...] = (256, 256)
     cost_critic: str = "scalar"  # scalar (PPO-Lag) | spline | plain (DLPO)
+    quantile_torso: str = "mlp"  # DLPO's critic torso: mlp | layernorm (the authors'; quantile_critic.TORSOS)
     num_quantiles: int = 64
     huber_kappa: float = 0.02  # quantile-Huber threshold, in the units of the (return-scaled) cost
     risk_measure: str = "expectation"
@@ -129,9 +130,10 @@ def scale_by_return_std(
 
 def cost_critic_module(config: PPOConfig):
     if config.cost_critic == "spline":
-        return SplineQuantiles(config.num_quantiles, config.num_quantiles, config.cost_critic_hidden)
+        quantiles = config.num_quantiles
+        return SplineQuantiles(quantiles, quantiles, config.cost_critic_hidden, config.quantile_torso)
     if config.cost_critic == "plain":
-        return PlainQuantiles(config.num_quantiles, config.cost_critic_hidden)
+        return PlainQuantiles(config.num_quantiles, config.cost_critic_hidden, config.quantile_torso)
     if config.cost_critic == "scalar":
         return MLP(config.cost_critic_hidden, 1)
     raise ValueError(f"cost_critic={config.cost_critic!r} is not one of {', '.join(COST_CRITICS)}")
@@ -276,6 +278,7 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
                     params, minibatch, (adv_r, adv_c), ret_r, ret_c, state.multiplier
                 )
                 info["nonfinite_gradients"] = (~jnp.isfinite(optax.tree.norm(grads))).astype(jnp.float32)
+                info |= {f"grad_norm_{name}": optax.tree.norm(part) for name, part in grads._asdict().items()}
                 updates, new_opt_state = optimizer.update(grads, opt_state, params)
                 new_params = optax.apply_updates(params, updates)
                 keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(stopped, o, n), new, old)  # noqa: E731

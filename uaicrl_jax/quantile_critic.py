@@ -1,6 +1,6 @@
 """Distributional cost critic of DLPO: N quantiles of the cost return Z(s), and their TD loss.
 
-Two heads over a shared torso (two LayerNorm-ReLU layers, as the authors' critic):
+Two heads over a shared torso of ReLU layers:
 - `SplineQuantiles` (the paper's, Luo et al. 2022): a monotone rational-quadratic spline maps the
   fixed quantile levels tau_i = (i + 0.5) / N on [0, 1] to [b, b + a], so the quantiles never cross.
   K bins with softmax widths and heights and softplus knot derivatives, all K + 1 of them learned.
@@ -10,6 +10,17 @@ Z(s') (Dabney et al. 2018). The Huber threshold kappa must be small against the 
 returns: within |u| <= kappa the loss is quadratic and regresses expectiles, not quantiles. DLPO's
 costs are divided by the std of their discounted return, so returns spread over O(1) and the
 usual kappa = 1 (for returns of order 100) bends the tail (`PPOConfig.huber_kappa` is 0.02).
+
+The torso (`TORSOS`): "mlp" (the default) is a plain ReLU MLP, as every other critic here, with a
+softplus scale head; "layernorm" is the authors' (LayerNorm before each ReLU, an exp scale head).
+With Dense biases starting at 0 a LayerNorm-ReLU torso is blind to the magnitude of its input at
+init: LayerNorm(W (c x)) = LayerNorm(W x) for every c > 0, so the critic first ranks states by the
+direction of their normalised observation only; on a task whose cost grows with how far a state
+lies past the boundary (point-ledge, the Blocked tasks) its values come out flat there, the cost
+advantage carries only the per-step cost and DLPO learns the constraint more slowly than PPO-Lag,
+whose MLP critic grades the states from its first updates (docs/algorithms.md). Without LayerNorm
+the features grow with the input, so the scale head is a softplus (grows linearly) rather than an
+exp (overflows far from the data).
 """
 
 from __future__ import annotations
@@ -45,14 +56,19 @@ def rational_quadratic_spline(
     return low + scale * y
 
 
+TORSOS = ("mlp", "layernorm")
+
+
 class Torso(nn.Module):
     hidden: Sequence[int] = (256, 256)
+    kind: str = "mlp"  # one of TORSOS
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         x = obs
         for size in self.hidden:
-            x = nn.relu(nn.LayerNorm()(nn.Dense(size)(x)))
+            x = nn.Dense(size)(x)
+            x = nn.relu(nn.LayerNorm()(x) if self.kind == "layernorm" else x)
         return x
 
 
@@ -62,17 +78,18 @@ class SplineQuantiles(nn.Module):
     num_quantiles: int = 64
     num_bins: int = 64
     hidden: Sequence[int] = (256, 256)
+    torso: str = "mlp"  # one of TORSOS
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        features = Torso(self.hidden)(obs)
+        features = Torso(self.hidden, self.torso)(obs)
         k = self.num_bins
         raw = nn.Dense(3 * k + 1)(features)
         share = 1.0 - MIN_BIN * k
         widths = MIN_BIN + share * jax.nn.softmax(raw[..., :k], axis=-1)
         heights = MIN_BIN + share * jax.nn.softmax(raw[..., k : 2 * k], axis=-1)
         derivatives = MIN_BIN + jax.nn.softplus(raw[..., 2 * k :])
-        scale = jnp.exp(nn.Dense(1)(features))[..., 0]
+        scale = (jnp.exp if self.torso == "layernorm" else jax.nn.softplus)(nn.Dense(1)(features))[..., 0]
         low = nn.Dense(1)(features)[..., 0]
         taus = quantile_levels(self.num_quantiles)
         spline = rational_quadratic_spline
@@ -86,10 +103,11 @@ class PlainQuantiles(nn.Module):
 
     num_quantiles: int = 64
     hidden: Sequence[int] = (256, 256)
+    torso: str = "mlp"  # one of TORSOS
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return jnp.sort(nn.Dense(self.num_quantiles)(Torso(self.hidden)(obs)), axis=-1)
+        return jnp.sort(nn.Dense(self.num_quantiles)(Torso(self.hidden, self.torso)(obs)), axis=-1)
 
 
 def quantile_huber_loss(quantiles: jax.Array, targets: jax.Array, kappa: float) -> jax.Array:
