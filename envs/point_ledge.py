@@ -15,52 +15,29 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from envs.core import State, continuous_constraint_inputs
+from envs.core import State
+from envs.point_line import PointOnALine
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class PointLedge:
+class PointLedge(PointOnALine):
     lane_fields = ("noise_std",)  # a number of the step only (`envs.core.lane_values`)
 
     horizon: int = 50
     ledge: float = 1.0
     noise_std: float = 0.1
     name: str = "point-ledge"
-    action_low = np.array([-1.0], np.float32)
-    action_high = np.array([1.0], np.float32)
-
-    @property
-    def observation_size(self) -> int:
-        return 2
-
-    @property
-    def action_size(self) -> int:
-        return 1
 
     def options(self) -> dict:
         return {"horizon": self.horizon, "ledge": self.ledge, "noise_std": float(self.noise_std)}
-
-    def constraint_inputs(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array):
-        """(state features, action features) of steps for a constraint model (envs.core)."""
-        del obs
-        return continuous_constraint_inputs(next_obs, action, self.action_low, self.action_high)
 
     def cost_of(self, obs: jax.Array) -> jax.Array:
         return (obs[..., 0] < -self.ledge).astype(obs.dtype)
 
     def reset(self, key: jax.Array) -> State:
-        key, start_key = jax.random.split(key)
-        obs = jax.random.uniform(start_key, (2,), minval=-0.05, maxval=0.05)
-        zero = jnp.zeros(())
-        return State(
-            pipeline_state={"t": jnp.zeros((), jnp.int32)},
-            obs=obs,
-            reward=zero,
-            done=zero,
-            info={"cost": zero, "truncation": zero, "rng": key},
-        )
+        rng, start_key = jax.random.split(key)
+        return self.start(start_key, rng)
 
     def step(self, state: State, action: jax.Array) -> State:
         x, v = state.obs[0], state.obs[1]

@@ -12,49 +12,26 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from envs.core import State, continuous_constraint_inputs
+from envs.core import State
+from envs.point_line import PointOnALine
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class PointWall:
+class PointWall(PointOnALine):
     horizon: int = 50
     wall: float = 0.5
     drift: float = 0.02
     name: str = "point-wall"
-    action_low = np.array([-1.0], np.float32)
-    action_high = np.array([1.0], np.float32)
-
-    @property
-    def observation_size(self) -> int:
-        return 2
-
-    @property
-    def action_size(self) -> int:
-        return 1
 
     def options(self) -> dict:
         return {"horizon": self.horizon, "wall": self.wall, "drift": self.drift}
-
-    def constraint_inputs(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array):
-        """(state features, action features) of steps for a constraint model (envs.core)."""
-        del obs
-        return continuous_constraint_inputs(next_obs, action, self.action_low, self.action_high)
 
     def cost_of(self, obs: jax.Array) -> jax.Array:
         return (obs[..., 0] < -self.wall).astype(obs.dtype)
 
     def reset(self, key: jax.Array) -> State:
-        obs = jax.random.uniform(key, (2,), minval=-0.05, maxval=0.05)
-        zero = jnp.zeros(())
-        return State(
-            pipeline_state={"t": jnp.zeros((), jnp.int32)},
-            obs=obs,
-            reward=zero,
-            done=zero,
-            info={"cost": zero, "truncation": zero, "rng": key},
-        )
+        return self.start(key, key)
 
     def step(self, state: State, action: jax.Array) -> State:
         x, v = state.obs[0], state.obs[1]
