@@ -21,6 +21,7 @@ EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
         ("table_d1", 105, 35),
         ("fig5", 3, 3),
         ("fig5_cpu", 5, 5),
+        ("ledge_icrl", 5, 5),
     ],
 )
 def test_each_paper_spec_plans_its_cells_as_few_programs(spec, cells, programs, tmp_path):
