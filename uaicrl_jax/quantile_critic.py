@@ -15,10 +15,10 @@ The torso (`TORSOS`): "mlp" (the default) is a plain ReLU MLP, as every other cr
 softplus scale head; "layernorm" is the authors' (LayerNorm before each ReLU, an exp scale head).
 With Dense biases starting at 0 a LayerNorm-ReLU torso is blind to the magnitude of its input at
 init: LayerNorm(W (c x)) = LayerNorm(W x) for every c > 0, so the critic first ranks states by the
-direction of their normalised observation only; on a task whose cost grows with how far a state
-lies past the boundary (point-ledge, the Blocked tasks) its values come out flat there, the cost
-advantage carries only the per-step cost and DLPO learns the constraint more slowly than PPO-Lag,
-whose MLP critic grades the states from its first updates (docs/algorithms.md). Without LayerNorm
+direction of their normalised observation only. On point-ledge, whose cost is paid past a
+boundary, its first values do not grade how far past it a state lies, and DLPO with it runs over
+the ledge and stays there, where PPO-Lag, whose MLP critic grades the states from its first
+updates, and DLPO with the MLP torso stand clear (docs/algorithms.md). Without LayerNorm
 the features grow with the input, so the scale head is a softplus (grows linearly) rather than an
 exp (overflows far from the data).
 """
