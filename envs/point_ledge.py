@@ -30,7 +30,7 @@ class PointLedge(PointOnALine):
     name: str = "point-ledge"
 
     def options(self) -> dict:
-        return {"horizon": self.horizon, "ledge": self.ledge, "noise_std": float(self.noise_std)}
+        return {"horizon": self.horizon, "ledge": self.ledge, "noise_std": self.noise_std}
 
     def cost_of(self, obs: jax.Array) -> jax.Array:
         return (obs[..., 0] < -self.ledge).astype(obs.dtype)

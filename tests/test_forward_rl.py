@@ -80,7 +80,7 @@ def test_a_layernorm_torso_starts_blind_to_how_far_a_state_lies_the_mlp_torso_do
     near = jnp.array([[-0.8, -0.6]])
     far = jnp.concatenate([near * 2.0, near * 5.0])
     for torso, blind in (("layernorm", True), ("mlp", False)):
-        critic = head(16, 8, (32, 32), torso) if head is SplineQuantiles else head(16, (32, 32), torso)
+        critic = head(num_quantiles=16, hidden=(32, 32), torso=torso)
         params = critic.init(jax.random.key(0), near)
         gap = float(jnp.max(jnp.abs(critic.apply(params, far) - critic.apply(params, near))))
         assert (gap < 1e-4) if blind else (gap > 0.05), (torso, gap)
