@@ -190,3 +190,47 @@ def test_steps_as_cells_keep_each_cells_weight_and_tau_bar_noise_keeps_the_steps
     np.testing.assert_allclose(cells.mask, [[0.5, 1.0, 0, 0, 0, 0], [0, 0, 0.5, 0, 0, 0]])
     noisy = MCDropoutConstraint(hidden=(4,), one_hot_inputs=True, ood_scale=1.0)
     assert not noisy.cells_suffice and not ICRLConstraint(one_hot_inputs=True, use_action=True).cells_suffice
+
+
+def edge_batches():
+    """Point-ledge in one dimension (x, 0): demonstrations in the band x in [-1, 0]; nominal
+    trajectories half in the band, half over the edge at x in [-2.5, -1.5]; and the first
+    iteration's nominal steps right of the band (x in [0, 1]), where an untrained policy stays."""
+    keys = jax.random.split(jax.random.PRNGKey(0), 4)
+
+    def steps(low, high, key, length=10):
+        x = jax.random.uniform(key, (8, length, 1), minval=low, maxval=high)
+        return jnp.concatenate([x, jnp.zeros_like(x)], -1)
+
+    def batch(obs):
+        return ConstraintBatch(obs, jnp.zeros((*obs.shape[:2], 1)), jnp.ones(obs.shape[:2]))
+
+    over = jnp.concatenate([steps(-1.0, 0.0, keys[1], 5), steps(-2.5, -1.5, keys[2], 5)], 1)
+    return batch(steps(-1.0, 0.0, keys[0])), batch(over), batch(steps(0.0, 1.0, keys[3]))
+
+
+@pytest.mark.parametrize("model_class", [ICRLConstraint, MCDropoutConstraint])
+def test_the_logit_penalty_lets_the_likelihood_undo_a_confident_extrapolation(model_class):
+    """A model first fitted while the nominal steps lie right of the demonstrations learns "left is
+    feasible" and extrapolates it with confidence over the edge. When the nominal trajectories then
+    cross the edge, the maximum-entropy likelihood pushes those steps' logits down with force
+    1 - p ~ 0: without the penalty they stay feasible after 10 fits (200 steps); with the continuous
+    presets' lambda they become costly and the demonstrations' band stays the cheaper."""
+    from uaicrl_jax.presets import LOGIT_COEFF
+
+    expert, nominal, first_nominal = edge_batches()
+    over_the_edge = nominal.obs[:, 5:]
+
+    def costs_after_fits(logit_coeff: float) -> tuple[float, float]:
+        model = model_class(hidden=(16, 16), logit_coeff=logit_coeff, importance_sampling=False)
+        params, opt_state = model.init(jax.random.PRNGKey(4), 2, 1)
+        fit = jax.jit(model.fit)
+        for i, nominal_set in enumerate([first_nominal] * 5 + [nominal] * 10):
+            params, opt_state, _ = fit(params, opt_state, expert, nominal_set, jax.random.PRNGKey(i))
+        edge = jnp.mean(model.cost(params, over_the_edge, jnp.zeros((*over_the_edge.shape[:2], 1))))
+        return float(edge), float(jnp.mean(model.cost(params, expert.obs, expert.action)))
+
+    edge_without, _ = costs_after_fits(0.0)
+    edge_with, band_with = costs_after_fits(LOGIT_COEFF)
+    assert edge_without < 0.05
+    assert edge_with > 0.8 and band_with < edge_with - 0.4

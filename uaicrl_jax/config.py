@@ -75,6 +75,9 @@ class ConstraintConfig:
     expected_entries: bool = True  # Gridworld: fit to E[c(S') | s, a] under the known model (icrl.Program.fit_view)
     backward_iters: int = 20  # authors' Gridworld value
     reg_coeff: float = 0.1  # beta, authors' settings 1-2
+    # lambda: + lambda mean_traj sum_t z^2 of the logits z on both sets (ICRL, UAICRL's MC dropout);
+    # 0 here and on the Gridworld, presets.LOGIT_COEFF on the continuous tasks
+    logit_coeff: float = 0.0
     importance_sampling: bool = True
     target_kl_old_new: float = 10.0
     target_kl_new_old: float = 2.5
@@ -182,7 +185,7 @@ RANGES: dict[str, tuple] = {
     "solver.lagrange_max": AT_LEAST_0, "solver.iterations": AT_LEAST_1, "solver.risk_level": LEVEL,
     "solver.num_quantiles": AT_LEAST_2, "solver.dp_sweeps": AT_LEAST_1,
     "constraint.hidden": AT_LEAST_1, "constraint.learning_rate": POSITIVE, "constraint.lr_decay": LEVEL,
-    "constraint.backward_iters": AT_LEAST_1, "constraint.reg_coeff": AT_LEAST_0,
+    "constraint.backward_iters": AT_LEAST_1, "constraint.reg_coeff": AT_LEAST_0, "constraint.logit_coeff": AT_LEAST_0,
     "constraint.target_kl_old_new": POSITIVE, "constraint.target_kl_new_old": POSITIVE,
     "constraint.vicrl_prior": POSITIVE, "constraint.vicrl_kl_coeff": AT_LEAST_0,
     "constraint.dropout_rate": (0, 1, True, False), "constraint.num_masks": AT_LEAST_1,

@@ -120,6 +120,11 @@ ICRL_LOOP: dict[str, tuple] = {
 # largest alpha of 0.01, 0.1, 1 that kept point-wall's learned cost on the expert steps where it was.
 EPISTEMIC_TERM = dict(entropy_coeff=0.1, ood_scale=1.0)
 
+# lambda of the maximum-entropy models' logit penalty on the continuous tasks (docs/algorithms.md,
+# "The logit penalty"): without it the ICRL likelihood cannot undo a feasibility it extrapolated with
+# confidence (its nominal gradient is 1 - p); measured on point-ledge (experiments/ledge_logits.toml).
+LOGIT_COEFF = 0.1
+
 # PPO fields that an ICRL run derives from its method and `solver` section (`solver_config`)
 METHOD_SET_PPO_FIELDS = ("cost_critic", "risk_measure", "risk_level")
 
@@ -128,13 +133,13 @@ def icrl_preset(
     method: str, task: str, noise_std: float = 0.1, noise_mode: str = "gaussian", seeds: tuple[int, ...] = (0,)
 ) -> TrainConfig:
     """The config an ICRL-family `method` starts from on continuous `task`: the paper's fixed budget
-    (App. B.3; `solver.budget_from=expert` is the alternative), Eq. 8's epistemic term, and on a task
-    of ICRL_LOOP its preset (`with_task_preset`)."""
+    (App. B.3; `solver.budget_from=expert` is the alternative), Eq. 8's epistemic term, the logit
+    penalty, and on a task of ICRL_LOOP its preset (`with_task_preset`)."""
     config = on_task(method, task, noise_std, noise_mode, seeds)
     config = dataclasses.replace(
         config,
         solver=dataclasses.replace(config.solver, budget_from="fixed"),
-        constraint=dataclasses.replace(config.constraint, **EPISTEMIC_TERM),
+        constraint=dataclasses.replace(config.constraint, **EPISTEMIC_TERM, logit_coeff=LOGIT_COEFF),
     )
     return with_task_preset(config, task, noise_std) if task in ICRL_LOOP else config
 

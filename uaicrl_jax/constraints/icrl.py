@@ -3,12 +3,15 @@
 p(phi | s, a) = sigmoid(MLP(s, a)). Each backward iteration is one full-batch Adam step on
 
     L = - mean_expert sum_t log p  +  mean_j w_j sum_t log p(nominal_j)
-        + beta [mean_expert (1 - p) + mean_nominal (1 - p)],
+        + beta [mean_expert (1 - p) + mean_nominal (1 - p)]  +  lambda [mean_traj sum_t z^2 on both sets],
 
 where the nominal trajectories were sampled under the constraint as it was before the update and
 w_j are their self-normalised importance weights prod_t p_new / p_old (mean 1), which correct for
 the model moving away from the one the policy was solved for. Updating stops early once the
 approximate KL divergences between old and new trajectory distributions pass their targets.
+The likelihood pushes a nominal step's logit z = logit p down with force 1 - p, which vanishes
+where the model is confidently (wrongly) feasible; the logit penalty (`logit_coeff`, lambda; off by
+default) pulls every z towards 0 with 2 lambda z, so that no step sits where its gradient has died.
 The authors' code broadcasts these weights so that they have no effect (reference_algorithms.md
 §4.2); here they are applied as Malik et al. describe.
 """
@@ -55,6 +58,14 @@ def as_cells(batch: ConstraintBatch) -> ConstraintBatch:
     return ConstraintBatch(obs, jnp.zeros((num, cells, batch.action.shape[-1]), batch.action.dtype), mask)
 
 
+def logit_penalty(
+    expert_logits: jax.Array, nominal_logits: jax.Array, expert: ConstraintBatch, nominal: ConstraintBatch
+):
+    """mean_traj sum_t z^2 over the expert and over the nominal trajectories, (N, T) logits z each: on the
+    likelihood's scale, so that its pull on a step's logit, 2 lambda z, meets the likelihood's 1 - p."""
+    return trajectory_loglik(expert_logits**2, expert) + trajectory_loglik(nominal_logits**2, nominal)
+
+
 @dataclasses.dataclass(frozen=True)
 class ICRLConstraint:
     uses_importance_weights: ClassVar[bool] = True  # the max-ent models reweight nominal trajectories
@@ -68,6 +79,7 @@ class ICRLConstraint:
     target_kl_old_new: float = 10.0
     target_kl_new_old: float = 2.5
     one_hot_inputs: bool = False  # inputs are one-hot rows (Gridworld cells): evaluate a table
+    logit_coeff: float = 0.0  # lambda of the logit penalty (`logit_penalty`)
 
     @property
     def network(self) -> MLP:
@@ -107,6 +119,9 @@ class ICRLConstraint:
             1.0 - jnp.exp(log_p_nominal), nominal.mask
         )
         loss = -(expert_ll - nominal_ll) + self.reg_coeff * regulariser
+        if self.logit_coeff > 0:
+            logits = [self.logit(params, batch.obs, batch.action) for batch in (expert, nominal)]
+            loss = loss + self.logit_coeff * logit_penalty(*logits, expert, nominal)
         return loss, {"constraint/expert_loglik": expert_ll, "constraint/nominal_loglik": nominal_ll}
 
     def importance(self, params, old_log_p: jax.Array, nominal: ConstraintBatch):

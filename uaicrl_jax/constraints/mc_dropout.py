@@ -5,7 +5,8 @@ its mask shared by every input. Each backward iteration is one Adam step on the 
 averaged over M fresh masks:
 
     1/M sum_m [ E_{D_e^G} sum_t log p_m  -  E_{D_hat^G} w sum_t log p_m
-                - beta (mean (1 - p_m) on both sets)  +  alpha mean_{tau_bar steps} H[p_m(Phi | tau_bar_t)] ],
+                - beta (mean (1 - p_m) on both sets)  +  alpha mean_{tau_bar steps} H[p_m(Phi | tau_bar_t)]
+                - lambda (mean_traj sum_t z_m^2 on both sets) ],
 
 with the ICRL importance weights and KL early stop (computed with the ensemble mean). The
 augmented sets D^G are what the loop passes in: the data plus the FTG trajectories. tau_bar is
@@ -13,7 +14,8 @@ Proposition 2's out-of-distribution trajectory: each nominal trajectory with its
 Gaussian noise of `ood_scale` per-feature standard deviations of the data. There, where no
 likelihood term pins the members, the entropy term pulls them towards p = 1/2 ("unknown"); on
 recorded steps (`ood_scale` = 0, the Gridworld's one-hot cells) the likelihood saturates them and
-the term is inert. Like the beta regulariser it is a mean over steps.
+the term is inert. Like the beta regulariser it is a mean over steps. The logit penalty on each
+member's logits z_m is ICRL's (`icrl.logit_penalty`).
 The cost the policy sees is 1 - mean_m p_m over `num_masks` fixed masks; the mutual information of
 Eq. 6, H[mean_m p_m] - mean_m H[p_m], is reported on the nominal and on the expert steps, and with
 `ood_scale` > 0 the cost and its predictive entropy H[mean_m p_m] on tau_bar.
@@ -28,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from uaicrl_jax.constraints.base import ConstraintBatch, bernoulli_entropy, masked_mean, trajectory_loglik
-from uaicrl_jax.constraints.icrl import ICRLConstraint
+from uaicrl_jax.constraints.icrl import ICRLConstraint, logit_penalty
 from uaicrl_jax.networks import DropoutMLP
 
 COST_MASKS_SEED = 20240507  # the fixed ensemble members that define the cost the policy sees
@@ -57,9 +59,13 @@ class MCDropoutConstraint(ICRLConstraint):
     def member_probs_of(self, params: Any, inputs: jax.Array, keys: jax.Array) -> jax.Array:
         """(M, ...) member feasibilities of (..., D) model inputs."""
 
+        return jax.nn.sigmoid(self.member_logits_of(params, inputs, keys))
+
+    def member_logits_of(self, params: Any, inputs: jax.Array, keys: jax.Array) -> jax.Array:
+        """(M, ...) member logits of (..., D) model inputs."""
+
         def member(key):
-            logit = self.apply_network(params, inputs, deterministic=False, rngs={"dropout": key})
-            return jax.nn.sigmoid(logit[..., 0])
+            return self.apply_network(params, inputs, deterministic=False, rngs={"dropout": key})[..., 0]
 
         return jax.vmap(member)(keys)
 
@@ -96,22 +102,26 @@ class MCDropoutConstraint(ICRLConstraint):
 
     def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch, weights: jax.Array, key: jax.Array):
         keys = jax.random.split(key, self.num_masks)
-        p_expert = self.member_probs(params, expert.obs, expert.action, keys)  # (M, N, T)
-        p_nominal = self.member_probs(params, nominal.obs, nominal.action, keys)
+        z_expert = self.member_logits_of(params, self.inputs(expert.obs, expert.action), keys)  # (M, N, T)
+        z_nominal = self.member_logits_of(params, self.inputs(nominal.obs, nominal.action), keys)
+        p_expert, p_nominal = jax.nn.sigmoid(z_expert), jax.nn.sigmoid(z_nominal)
         p_ood = p_nominal  # tau_bar: the recorded nominal steps, or their out-of-distribution neighbours
         if self.ood_scale > 0:
             ood = self.out_of_distribution(expert, nominal, jax.random.fold_in(key, self.num_masks))
             p_ood = self.member_probs_of(params, ood, keys)
 
-        def member_objective(pe, pn, po):
+        def member_objective(ze, zn, pe, pn, po):
             expert_ll = trajectory_loglik(jnp.log(jnp.maximum(pe, 1e-6)), expert)
             nominal_ll = trajectory_loglik(jnp.log(jnp.maximum(pn, 1e-6)), nominal, weights)
             regulariser = masked_mean(1.0 - pe, expert.mask) + masked_mean(1.0 - pn, nominal.mask)
             entropy = masked_mean(bernoulli_entropy(po), nominal.mask)  # per step, as the regulariser
             objective = expert_ll - nominal_ll - self.reg_coeff * regulariser + self.entropy_coeff * entropy
+            objective = objective - self.logit_coeff * logit_penalty(ze, zn, expert, nominal)
             return objective, (expert_ll, nominal_ll, entropy)
 
-        objectives, (expert_ll, nominal_ll, entropy) = jax.vmap(member_objective)(p_expert, p_nominal, p_ood)
+        objectives, (expert_ll, nominal_ll, entropy) = jax.vmap(member_objective)(
+            z_expert, z_nominal, p_expert, p_nominal, p_ood
+        )
         entropy_term = self.entropy_coeff * entropy
         metrics = {
             "constraint/expert_loglik": jnp.mean(expert_ll),
