@@ -99,13 +99,14 @@ def test_point_wall_demonstrations_are_lanes_of_one_program(method, expert_file,
 @POINT_WALL_EXPERT
 def test_the_expert_budget_lets_the_continuous_multiplier_fall(expert_file, tmp_path):
     """The paper's budget 1e-8 against a sigmoid cost: every dual step rises. With the expert budget
-    the multiplier moves on the nominal cost against the demonstrations' and can fall."""
+    the multiplier moves on the nominal cost against the demonstrations' and can fall. (The logit
+    penalty is off: it moves this tiny run's learned costs, and the test is about the budget rule.)"""
     multipliers = {}
     for budget_from in ("fixed", "expert"):
         out = tmp_path / budget_from
         argv = ["train", "--env", "point-wall", "--method", "icrl", "--expert", str(expert_file), "--seeds", "1",
                 "--iterations", "4", "--out", str(out), *TINY_PPO, *TINY_LOOP, "--set", "ppo.multiplier_lr=1.0",
-                "--set", f"solver.budget_from={budget_from}"]  # fmt: skip
+                "--set", f"solver.budget_from={budget_from}", "--set", "constraint.logit_coeff=0"]  # fmt: skip
         assert main(argv) == 0
         with open(out / "metrics.csv") as file:
             multipliers[budget_from] = np.array([float(r["solver/multiplier"]) for r in csv.DictReader(file)])

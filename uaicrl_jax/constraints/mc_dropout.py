@@ -58,7 +58,6 @@ class MCDropoutConstraint(ICRLConstraint):
 
     def member_probs_of(self, params: Any, inputs: jax.Array, keys: jax.Array) -> jax.Array:
         """(M, ...) member feasibilities of (..., D) model inputs."""
-
         return jax.nn.sigmoid(self.member_logits_of(params, inputs, keys))
 
     def member_logits_of(self, params: Any, inputs: jax.Array, keys: jax.Array) -> jax.Array:
@@ -116,7 +115,8 @@ class MCDropoutConstraint(ICRLConstraint):
             regulariser = masked_mean(1.0 - pe, expert.mask) + masked_mean(1.0 - pn, nominal.mask)
             entropy = masked_mean(bernoulli_entropy(po), nominal.mask)  # per step, as the regulariser
             objective = expert_ll - nominal_ll - self.reg_coeff * regulariser + self.entropy_coeff * entropy
-            objective = objective - self.logit_coeff * logit_penalty(ze, zn, expert, nominal)
+            if self.logit_coeff > 0:
+                objective = objective - self.logit_coeff * logit_penalty(ze, zn, expert, nominal)
             return objective, (expert_ll, nominal_ll, entropy)
 
         objectives, (expert_ll, nominal_ll, entropy) = jax.vmap(member_objective)(
