@@ -112,7 +112,8 @@ class ICRLConstraint:
 
     def loss(self, params, expert: ConstraintBatch, nominal: ConstraintBatch, weights: jax.Array, key: jax.Array):
         del key  # deterministic
-        log_p_expert, log_p_nominal = self.log_feasibility(params, expert), self.log_feasibility(params, nominal)
+        z_expert, z_nominal = (self.logit(params, batch.obs, batch.action) for batch in (expert, nominal))
+        log_p_expert, log_p_nominal = jax.nn.log_sigmoid(z_expert), jax.nn.log_sigmoid(z_nominal)  # log_feasibility
         expert_ll = trajectory_loglik(log_p_expert, expert)
         nominal_ll = trajectory_loglik(log_p_nominal, nominal, weights)
         regulariser = masked_mean(1.0 - jnp.exp(log_p_expert), expert.mask) + masked_mean(
@@ -120,8 +121,7 @@ class ICRLConstraint:
         )
         loss = -(expert_ll - nominal_ll) + self.reg_coeff * regulariser
         if self.logit_coeff > 0:
-            logits = [self.logit(params, batch.obs, batch.action) for batch in (expert, nominal)]
-            loss = loss + self.logit_coeff * logit_penalty(*logits, expert, nominal)
+            loss = loss + self.logit_coeff * logit_penalty(z_expert, z_nominal, expert, nominal)
         return loss, {"constraint/expert_loglik": expert_ll, "constraint/nominal_loglik": nominal_ll}
 
     def importance(self, params, old_log_p: jax.Array, nominal: ConstraintBatch):
