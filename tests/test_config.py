@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 
 from uaicrl_jax.config import RANGES, ConfigError, TrainConfig, from_dict, numeric_fields, validate
-from uaicrl_jax.presets import preset
+from uaicrl_jax.presets import LOGIT_COEFF, preset
 
 # the defaults, and a forward-solver preset (its PPO section is the one a run on the task resolves)
 CONFIGS = {"train": (TrainConfig(), validate), "forward": (preset("dlpo", "blocked-halfcheetah"), validate)}
@@ -63,3 +63,20 @@ def test_a_config_recorded_before_a_field_existed_loads_with_the_value_it_ran_wi
     assert from_dict(TrainConfig, recorded).ppo.quantile_torso == "mlp"  # a current file keeps its value
     del recorded["ppo"]["quantile_torso"]
     assert from_dict(TrainConfig, recorded).ppo.quantile_torso == "layernorm"
+
+
+def test_a_logit_penalty_is_refused_for_a_model_that_would_ignore_it():
+    """BC2L's, GACL's and VICRL's models have no logit term and a forward solver no model: a non-zero
+    `constraint.logit_coeff` there would be recorded in config.json and do nothing. The presets give
+    them 0 and the maximum-entropy models the penalty; the fitted model decides, not the method."""
+    for method in ("bc2l", "gacl", "vicrl", "ppo-lag"):
+        config = validate(preset(method, "point-ledge"))
+        assert config.constraint.logit_coeff == 0
+        models = r"icrl, mc_dropout(, [\w-]+)*"  # and any registered from a test module
+        refusal = rf"logit_coeff=0.1 is read by the {models} constraint models only, and method '{method}'"
+        with pytest.raises(ConfigError, match=refusal):
+            validate(with_value(config, "constraint.logit_coeff", 0.1))
+    for method in ("icrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda"):
+        assert validate(preset(method, "point-ledge")).constraint.logit_coeff == LOGIT_COEFF
+    as_icrl = with_value(preset("bc2l", "point-ledge"), "constraint.model", "icrl")
+    assert validate(with_value(as_icrl, "constraint.logit_coeff", 0.1)).constraint.logit_coeff == 0.1

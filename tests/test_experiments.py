@@ -23,6 +23,7 @@ EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
         ("fig5_cpu", 5, 5),
         ("ledge_icrl", 5, 5),
         ("ledge_logits", 6, 6),
+        ("ledge_logits_noise", 8, 4),
     ],
 )
 def test_each_paper_spec_plans_its_cells_as_few_programs(spec, cells, programs, tmp_path):

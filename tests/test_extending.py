@@ -65,7 +65,8 @@ class LinearLogit(ICRLConstraint):
 
 if "test-corridor" not in envs.names():  # a module may be imported twice by a test runner
     envs.register("test-corridor", Corridor, kind="continuous")
-    constraints.register("test-linear", lambda section, **shared: LinearLogit(**shared))
+    linear = lambda section, **shared: LinearLogit(**shared, logit_coeff=section.logit_coeff)  # noqa: E731
+    constraints.register("test-linear", linear, logit_penalty=True)
 
 TINY = ["ppo.num_envs=8", "ppo.rollout_steps=10", "ppo.minibatches=2", "loop.forward_updates=2", "loop.iterations=2",
         "loop.iterations_per_call=1", "loop.nominal_episodes=4", "loop.eval_episodes=4", "loop.nominal_buffer=8",
@@ -84,6 +85,7 @@ def test_a_registered_environment_and_constraint_model_run_through_train(tmp_pat
     config = override(preset, [*TINY, f"expert.path={path}", f"out={tmp_path / 'run'}"])
     program = programs.build(config, make_env(config))
     assert isinstance(program.constraint, LinearLogit)
+    assert program.constraint.logit_coeff == preset.constraint.logit_coeff > 0  # it reads the penalty it registered
     params, _ = program.constraint.init(jax.random.PRNGKey(0), 1, 1)
     assert [leaf.shape for leaf in jax.tree.leaves(params)] == [(1,), (2, 1)]  # one bias, one weight per input
 

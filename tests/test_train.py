@@ -34,11 +34,10 @@ def test_solver_names_are_one_method_each():
     """`--method ppo` / `ppo-lag` (the continuous tasks' names) mean pi / pi-lag on every env."""
     import dataclasses
 
-    from uaicrl_jax import icrl
+    from uaicrl_jax.methods import METHODS as METHOD_TABLE
 
-    assert list(icrl.METHODS) == list(METHODS)
     for alias, method in (("ppo", "pi"), ("ppo-lag", "pi-lag")):
-        assert dataclasses.replace(icrl.METHODS[alias], name=method) == icrl.METHODS[method]
+        assert dataclasses.replace(METHOD_TABLE[alias], name=method) == METHOD_TABLE[method]
 
 
 def test_uaicrl_nda_has_no_epistemic_model_unless_asked():

@@ -16,12 +16,12 @@ from typing import Any
 
 import envs
 from uaicrl_jax import constraints
+from uaicrl_jax.methods import METHODS as METHOD_TABLE
 from uaicrl_jax.ppo_lag import COST_CRITICS, PPOConfig
 from uaicrl_jax.quantile_critic import TORSOS
 from uaicrl_jax.risk import check_risk
 
-METHODS = ("pi", "pi-lag", "dlpo", "gacl", "bc2l", "icrl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda", "ppo",
-           "ppo-lag")  # fmt: skip
+METHODS = tuple(METHOD_TABLE)  # the method names
 
 
 class ConfigError(ValueError):
@@ -262,6 +262,24 @@ def ppo_checks(ppo: PPOConfig) -> list[tuple[bool, str]]:
     ]  # fmt: skip
 
 
+def fitted_model(config: TrainConfig) -> str | None:
+    """The constraint model a run fits: `constraint.model`, else its method's; None for a method that
+    learns no cost (or an unknown one)."""
+    method = METHOD_TABLE.get(config.method)
+    return (config.constraint.model or method.model) if method is not None and method.learns_cost else None
+
+
+def logit_refusal(config: TrainConfig) -> str:
+    """The sentence that refuses a logit penalty the run's constraint model would not apply."""
+    model = fitted_model(config)
+    fits = f"fits the {model!r} model" if model else "learns no constraint"
+    return (
+        f"constraint.logit_coeff={config.constraint.logit_coeff} is read by the "
+        f"{', '.join(constraints.logit_penalty_models())} constraint models only, and method {config.method!r} "
+        f"{fits}; use 0"
+    )
+
+
 def validate(config: TrainConfig) -> TrainConfig:
     """Raise `ConfigError` with one sentence for the first value that is not allowed."""
     check_finite(config)
@@ -269,6 +287,7 @@ def validate(config: TrainConfig) -> TrainConfig:
         tabular = envs.kind(config.env.name) == "tabular"
     except ValueError as error:  # an unknown name, in the registry's own sentence
         raise ConfigError(str(error)) from None
+    model = fitted_model(config)
     checks = [
         (config.method in METHODS, f"method {config.method!r} is not one of {', '.join(METHODS)}"),
         (len(config.seeds) > 0, "at least one seed is needed"),
@@ -277,6 +296,7 @@ def validate(config: TrainConfig) -> TrainConfig:
             f"constraint.model {config.constraint.model!r} is not one of {', '.join(constraints.names())}",
         ),
         (len(set(config.seeds)) == len(config.seeds), f"seeds {list(config.seeds)} repeat a value"),
+        (config.constraint.logit_coeff == 0 or model in constraints.logit_penalty_models(), logit_refusal(config)),
         (0.0 <= config.env.random_rate <= 1.0, f"random rate {config.env.random_rate} is outside [0, 1]"),
         (0.0 < config.solver.gamma < 1.0, f"gamma {config.solver.gamma} is outside (0, 1)"),
         (config.solver.temperature >= 0, f"temperature {config.solver.temperature} is negative"),

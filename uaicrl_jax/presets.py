@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import dataclasses
 
+from uaicrl_jax import constraints
 from uaicrl_jax.config import TrainConfig, method_defaults
-from uaicrl_jax.icrl import METHODS
 from uaicrl_jax.icrl_continuous import solver_config
+from uaicrl_jax.methods import METHODS
 from uaicrl_jax.ppo_lag import PPOConfig
 
 # Per task, sigma = 0.1: (PPO lr, target KL, reward GAE lambda, cost GAE lambda, nu init, nu lr,
@@ -134,12 +135,13 @@ def icrl_preset(
 ) -> TrainConfig:
     """The config an ICRL-family `method` starts from on continuous `task`: the paper's fixed budget
     (App. B.3; `solver.budget_from=expert` is the alternative), Eq. 8's epistemic term, the logit
-    penalty, and on a task of ICRL_LOOP its preset (`with_task_preset`)."""
+    penalty (for a model that reads it), and on a task of ICRL_LOOP its preset (`with_task_preset`)."""
     config = on_task(method, task, noise_std, noise_mode, seeds)
+    logit_coeff = LOGIT_COEFF if METHODS[method].model in constraints.logit_penalty_models() else 0.0
     config = dataclasses.replace(
         config,
         solver=dataclasses.replace(config.solver, budget_from="fixed"),
-        constraint=dataclasses.replace(config.constraint, **EPISTEMIC_TERM, logit_coeff=LOGIT_COEFF),
+        constraint=dataclasses.replace(config.constraint, **EPISTEMIC_TERM, logit_coeff=logit_coeff),
     )
     return with_task_preset(config, task, noise_std) if task in ICRL_LOOP else config
 

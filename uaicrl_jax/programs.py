@@ -27,7 +27,6 @@ def constraint_model(config: TrainConfig, name: str, one_hot_inputs: bool = True
         learning_rate=c.learning_rate,
         backward_iters=c.backward_iters,
         reg_coeff=c.reg_coeff,
-        logit_coeff=c.logit_coeff,
         importance_sampling=c.importance_sampling,
         target_kl_old_new=c.target_kl_old_new,
         target_kl_new_old=c.target_kl_new_old,

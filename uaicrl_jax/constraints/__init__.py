@@ -4,6 +4,8 @@
 (`config.ConstraintConfig`) and the settings every model takes (`shared`: hidden sizes, learning
 rate, backward iterations, ...). Add a model with `register(name, factory)`, where
 `factory(section, **shared)` returns a `ConstraintModel`; `--set constraint.model=NAME` selects it.
+A model that reads the section's `logit_coeff` (the logit penalty of the maximum-entropy models) is
+registered with `logit_penalty=True`; a run refuses a non-zero `logit_coeff` for any other model.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from uaicrl_jax.constraints.vicrl import VICRLConstraint
 ModelFactory = Callable[..., ConstraintModel]  # (constraint section, **shared settings) -> model
 
 _MODELS: dict[str, ModelFactory] = {
-    "icrl": lambda section, **shared: ICRLConstraint(**shared),
+    "icrl": lambda section, **shared: ICRLConstraint(**shared, logit_coeff=section.logit_coeff),
     "bc2l": lambda section, **shared: BC2LConstraint(**shared),
     "gacl": lambda section, **shared: GACLDiscriminator(**shared),
     "vicrl": lambda section, **shared: VICRLConstraint(
@@ -32,15 +34,25 @@ _MODELS: dict[str, ModelFactory] = {
         num_masks=section.num_masks,
         entropy_coeff=section.entropy_coeff,
         ood_scale=section.ood_scale,
+        logit_coeff=section.logit_coeff,
     ),
 }
+_LOGIT_PENALTY = {"icrl", "mc_dropout"}  # the models that read `logit_coeff`
 
 
-def register(name: str, factory: ModelFactory) -> None:
-    """Add constraint model `name`: `factory(section, **shared)` returns a `ConstraintModel`."""
+def register(name: str, factory: ModelFactory, logit_penalty: bool = False) -> None:
+    """Add constraint model `name`: `factory(section, **shared)` returns a `ConstraintModel`;
+    `logit_penalty`: the factory reads `section.logit_coeff`."""
     if name in _MODELS:
         raise ValueError(f"constraint model {name!r} is already registered")
     _MODELS[name] = factory
+    if logit_penalty:
+        _LOGIT_PENALTY.add(name)
+
+
+def logit_penalty_models() -> list[str]:
+    """The registered models that read the constraint section's `logit_coeff`."""
+    return [name for name in _MODELS if name in _LOGIT_PENALTY]
 
 
 def names() -> list[str]:
@@ -55,4 +67,13 @@ def make(name: str, section: Any, **shared: Any) -> ConstraintModel:
     return _MODELS[name](section, **shared)
 
 
-__all__ = ["ConstraintBatch", "ConstraintModel", "ICRLConstraint", "ModelFactory", "make", "names", "register"]
+__all__ = [
+    "ConstraintBatch",
+    "ConstraintModel",
+    "ICRLConstraint",
+    "ModelFactory",
+    "logit_penalty_models",
+    "make",
+    "names",
+    "register",
+]
