@@ -27,9 +27,18 @@ steps (50 in the faithful model files, 6 in "fast") whether it needed two or fif
   `ls_iterations` cap), so a batch stops at its slowest env's last step: the same numbers, bit for
   bit (tests/test_mujoco_tasks.py), and no gradients through the physics (nothing here takes them).
 
-`solver_loop(name, line_search)` is a context manager that puts the chosen solve and line search in
-MJX's place while a step is traced; the choice lands in the compiled program, and nothing changes
-outside the block.
+MJX's RK4 integrator (4 of the 5 MuJoCo tasks) writes its three intermediate stages as a scan that
+it unrolls, so a physics step holds four copies of `forward` (the stages' and the step's own). On
+the CPU, where XLA's compile of those copies is most of a MuJoCo program's start-up, `rk4_by_scan`
+runs the same stages as a rolled scan: one copy of the stage, the same tableau and arithmetic, a
+different order of fusions and so the last bits of rounding. Measured on the 2-core CPU, a jitted
+10-step program of 8 envs compiled in 28.6 / 18.7 s (Biased Pendulum), 50.4 / 33.9 s (Walker),
+39.8 / 27.1 s (Swimmer), unrolled / rolled. On an accelerator, where a rolled loop may cost launch
+latency per stage, MJX's unrolled stages stay.
+
+`solver_loop(name, line_search)` is a context manager that puts the chosen solve and line search
+(and on the CPU the rolled RK4) in MJX's place while a step is traced; the choice lands in the
+compiled program, and nothing changes outside the block.
 """
 
 from __future__ import annotations
@@ -44,7 +53,9 @@ import mujoco
 
 with contextlib.redirect_stdout(io.StringIO()):  # mjx prints a notice when the optional MuJoCo Warp is absent
     from mujoco import mjx  # noqa: F401  (its package loads quietly here, before the imports below)
+from mujoco.mjx._src import forward as mjx_forward  # noqa: E402
 from mujoco.mjx._src import math as mjx_math  # noqa: E402
+from mujoco.mjx._src import scan as mjx_scan  # noqa: E402
 from mujoco.mjx._src import solver as mjx_solver  # noqa: E402
 from mujoco.mjx._src.types import Data, DisableBit, Model, SolverType  # noqa: E402
 
@@ -98,15 +109,45 @@ def _line_search_by_while(cond_fun, body_fun, init_val, max_iter):
     return jax.lax.while_loop(cond_fun, body_fun, init_val)
 
 
+def rk4_by_scan(m: Model, d: Data) -> Data:
+    """MuJoCo's RK4 step with its three intermediate stages as a rolled `lax.scan`. Stage i starts from
+    d's state moved by a_i dt along stage i-1's velocity, acceleration and activation rate (a = 1/2,
+    1/2, 1 at times t + a dt), and `forward` gives its own; the step then advances d's state by the
+    b-weighted (1, 2, 2, 1) / 6 mean of the four stages' rates (MJX's `_advance`)."""
+    dt = m.opt.timestep
+
+    def moved(qpos: jax.Array, qvel: jax.Array) -> jax.Array:  # qpos after dt at qvel (quaternions too)
+        integrate = lambda types, q, v: mjx_forward._integrate_pos(types, q, v, dt=dt)  # noqa: E731
+        return mjx_scan.flat(m, integrate, "jqv", "q", m.jnt_type, qpos, qvel)
+
+    def stage(carry, tableau):
+        total, (vel, acc, act_rate), data = carry
+        a, b, time = tableau
+        data = data.replace(qpos=moved(d.qpos, a * vel), qvel=d.qvel + a * acc * dt, act=d.act + a * act_rate * dt,
+                            time=time)  # fmt: skip
+        data = mjx_forward.forward(m, data)
+        rates = (data.qvel, data.qacc, data.act_dot)
+        return (jax.tree.map(lambda s, r: s + b * r, total, rates), rates, data), None
+
+    a, b = jnp.diag(mjx_forward._RK4_A), jnp.asarray(mjx_forward._RK4_B)  # (3,), (4,)
+    rates = (d.qvel, d.qacc, d.act_dot)
+    total = jax.tree.map(lambda r: b[0] * r, rates)
+    (total, _, last), _ = jax.lax.scan(stage, (total, rates, d), (a, b[1:], d.time + a * dt))
+    vel, acc, act_rate = total
+    data = last.replace(qpos=d.qpos, qvel=d.qvel, act=d.act, time=d.time)
+    return mjx_forward._advance(m, data, act_rate, acc, vel)
+
+
 @contextlib.contextmanager
-def replaced(name: str, value: Any) -> Iterator[None]:
-    """`mjx._src.solver.<name>` is `value` inside this block (MJX looks it up there when traced)."""
-    original = getattr(mjx_solver, name)
-    setattr(mjx_solver, name, value)
+def replaced(name: str, value: Any, module: Any = mjx_solver) -> Iterator[None]:
+    """`module.<name>` (MJX's solver module by default) is `value` inside this block (MJX looks it up
+    there when traced)."""
+    original = getattr(module, name)
+    setattr(module, name, value)
     try:
         yield
     finally:
-        setattr(mjx_solver, name, original)
+        setattr(module, name, original)
 
 
 @contextlib.contextmanager
@@ -119,4 +160,6 @@ def solver_loop(name: str, line_search: str = "scan") -> Iterator[None]:
             stack.enter_context(replaced("solve", lambda m, d: solve_by_scan(m, d, unroll=name == "unrolled")))
         if line_search == "while":
             stack.enter_context(replaced("_while_loop_scan", _line_search_by_while))
+        if jax.default_backend() == "cpu":
+            stack.enter_context(replaced("rungekutta4", rk4_by_scan, mjx_forward))
         yield

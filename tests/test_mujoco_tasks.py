@@ -238,6 +238,23 @@ def test_the_solver_loop_as_a_scan_gives_mjx_numbers_bit_for_bit_and_unrolled_it
     assert np.abs(observations["unrolled"][0] - observations["while"][0]).max() < 1e-3
 
 
+def test_on_the_cpu_a_task_runs_rk4_as_a_rolled_scan(monkeypatch):
+    """The RK4 tasks' step, traced on the CPU, runs MJX's three intermediate stages as a loop
+    (`envs.mjx_solver.rk4_by_scan`) where MJX unrolls them, as it does on an accelerator. That the
+    rolled stages integrate as MuJoCo does is `test_mjx_tracks_c_mujoco_in_float64`'s (one-step
+    errors below 1e-9 on Walker and Swimmer, 1e-7 on the Pendulum)."""
+    env = envs.make("biased-pendulum")
+    assert env.mj_model.opt.integrator == 1 and jax.default_backend() == "cpu"  # mjINT_RK4
+    state, action = env.reset(jax.random.PRNGKey(0)), jnp.zeros(env.action_size)
+
+    def loops() -> int:  # a new function each call, so that jit traces it again
+        return jax.jit(lambda s, a: env.step(s, a)).lower(state, action).as_text().count("stablehlo.while")
+
+    on_cpu = loops()
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert on_cpu == loops() + 1  # the stages' loop, in the frame-skip loop's body
+
+
 def test_the_line_search_as_a_while_loop_gives_mjx_numbers_bit_for_bit(compiled):
     """Faithful physics allows 50 line-search steps; the while loop must stop where MJX's masked scan
     turns into no-ops (three steps from states of the published demonstrations, warm start included)."""

@@ -287,7 +287,6 @@ def validate(config: TrainConfig) -> TrainConfig:
         tabular = envs.kind(config.env.name) == "tabular"
     except ValueError as error:  # an unknown name, in the registry's own sentence
         raise ConfigError(str(error)) from None
-    model = fitted_model(config)
     checks = [
         (config.method in METHODS, f"method {config.method!r} is not one of {', '.join(METHODS)}"),
         (len(config.seeds) > 0, "at least one seed is needed"),
@@ -296,7 +295,10 @@ def validate(config: TrainConfig) -> TrainConfig:
             f"constraint.model {config.constraint.model!r} is not one of {', '.join(constraints.names())}",
         ),
         (len(set(config.seeds)) == len(config.seeds), f"seeds {list(config.seeds)} repeat a value"),
-        (config.constraint.logit_coeff == 0 or model in constraints.logit_penalty_models(), logit_refusal(config)),
+        (
+            config.constraint.logit_coeff == 0 or fitted_model(config) in constraints.logit_penalty_models(),
+            logit_refusal(config),
+        ),
         (0.0 <= config.env.random_rate <= 1.0, f"random rate {config.env.random_rate} is outside [0, 1]"),
         (0.0 < config.solver.gamma < 1.0, f"gamma {config.solver.gamma} is outside (0, 1)"),
         (config.solver.temperature >= 0, f"temperature {config.solver.temperature} is negative"),
