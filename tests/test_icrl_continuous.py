@@ -134,7 +134,7 @@ def test_the_recorded_forward_solver_is_the_one_the_program_runs(task):
     """config.json records `programs.resolved(config)`: its ppo section is the program's forward solver,
     for every method, and UAICRL's CVaR level is the task's Table B.1 level."""
     import envs
-    from uaicrl_jax import icrl, programs
+    from uaicrl_jax import methods, programs
     from uaicrl_jax.config import METHODS, to_dict
     from uaicrl_jax.presets import TASK_VALUES
 
@@ -146,7 +146,7 @@ def test_the_recorded_forward_solver_is_the_one_the_program_runs(task):
         expected = ("cvar", TASK_VALUES[task]["risk_level"]) if method in ("uaicrl", "uaicrl-nda") else None
         if expected:
             assert (config.ppo.risk_measure, config.ppo.risk_level) == expected
-        elif not icrl.METHODS[method].distributional:
+        elif not methods.METHODS[method].distributional:
             assert config.ppo.risk_measure == "expectation" and config.ppo.cost_critic == "scalar"
 
 

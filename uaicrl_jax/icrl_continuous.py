@@ -23,7 +23,8 @@ import jax.numpy as jnp
 from uaicrl_jax import experts, metrics, ppo_lag
 from uaicrl_jax.constraints import ConstraintBatch
 from uaicrl_jax.ftg.continuous import ContinuousFTG, Trajectories, from_transitions
-from uaicrl_jax.icrl import AlgorithmOne, DynamicParams, FlowState, LoopState, Method
+from uaicrl_jax.icrl import AlgorithmOne, DynamicParams, FlowState, LoopState
+from uaicrl_jax.methods import Method
 from uaicrl_jax.ppo_lag import PPOConfig
 from uaicrl_jax.rollout import Transition, rollout_episodes
 

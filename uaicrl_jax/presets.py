@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 
 from uaicrl_jax import constraints
-from uaicrl_jax.config import TrainConfig, method_defaults
+from uaicrl_jax.config import TrainConfig, fitted_model, method_defaults
 from uaicrl_jax.icrl_continuous import solver_config
 from uaicrl_jax.methods import METHODS
 from uaicrl_jax.ppo_lag import PPOConfig
@@ -137,7 +137,7 @@ def icrl_preset(
     (App. B.3; `solver.budget_from=expert` is the alternative), Eq. 8's epistemic term, the logit
     penalty (for a model that reads it), and on a task of ICRL_LOOP its preset (`with_task_preset`)."""
     config = on_task(method, task, noise_std, noise_mode, seeds)
-    logit_coeff = LOGIT_COEFF if METHODS[method].model in constraints.logit_penalty_models() else 0.0
+    logit_coeff = LOGIT_COEFF if fitted_model(config) in constraints.logit_penalty_models() else 0.0
     config = dataclasses.replace(
         config,
         solver=dataclasses.replace(config.solver, budget_from="fixed"),

@@ -11,7 +11,7 @@ import dataclasses
 from typing import Any, Callable
 
 import envs
-from uaicrl_jax import constraints, icrl, policy_iteration
+from uaicrl_jax import constraints, icrl, methods, policy_iteration
 from uaicrl_jax.config import FTGConfig, TrainConfig
 from uaicrl_jax.ftg.continuous import ContinuousFTG
 from uaicrl_jax.ftg.discrete import DiscreteFTG
@@ -49,15 +49,15 @@ def resolved(config: TrainConfig) -> TrainConfig:
     if envs.kind(config.env.name) == "tabular":
         return config
     loop = dataclasses.replace(config.loop, selection="last")
-    return dataclasses.replace(config, ppo=solver_config(config, icrl.METHODS[config.method]), loop=loop)
+    return dataclasses.replace(config, ppo=solver_config(config, methods.METHODS[config.method]), loop=loop)
 
 
 def build(config: TrainConfig, env) -> icrl.AlgorithmOne:
     """The program of a run, by the builder of its env's registry kind (`envs.kind`)."""
-    return BUILDERS[envs.kind(env.name)](config, env, icrl.METHODS[config.method])
+    return BUILDERS[envs.kind(env.name)](config, env, methods.METHODS[config.method])
 
 
-def build_tabular(config: TrainConfig, env, method: icrl.Method) -> icrl.Program:
+def build_tabular(config: TrainConfig, env, method: methods.Method) -> icrl.Program:
     """Algorithm 1 solved exactly: (distributional) Lagrangian policy iteration on the known model."""
     s, f = config.solver, config.ftg
     ftg = None
@@ -90,7 +90,7 @@ def build_tabular(config: TrainConfig, env, method: icrl.Method) -> icrl.Program
     )
 
 
-def build_continuous(config: TrainConfig, env, method: icrl.Method) -> ContinuousProgram:
+def build_continuous(config: TrainConfig, env, method: methods.Method) -> ContinuousProgram:
     """Algorithm 1 with PPO-Lag / DLPO as the forward step (the solver alone for a method that learns no cost)."""
     f = config.ftg
     ftg = None
@@ -127,7 +127,7 @@ def build_continuous(config: TrainConfig, env, method: icrl.Method) -> Continuou
 
 
 # A program builder per solver family (`envs.KINDS`): (config, env, method) -> the run's program
-BUILDERS: dict[str, Callable[[TrainConfig, Any, icrl.Method], icrl.AlgorithmOne]] = {
+BUILDERS: dict[str, Callable[[TrainConfig, Any, methods.Method], icrl.AlgorithmOne]] = {
     "tabular": build_tabular,
     "continuous": build_continuous,
 }

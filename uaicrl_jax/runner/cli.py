@@ -16,15 +16,15 @@ from pathlib import Path
 from typing import Any
 
 import envs
-from uaicrl_jax import experts, icrl
+from uaicrl_jax import experts, methods
 from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, assign, from_dict, method_defaults, override, validate
 from uaicrl_jax.presets import icrl_preset, preset
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
 
 EXPERT_EPISODES = {"blocked-halfcheetah": 10}  # Table B.1: 10 HalfCheetah, 50 other MuJoCo tasks
 
-FORWARD_METHODS = tuple(name for name in METHODS if not icrl.METHODS[name].learns_cost)
-ICRL_METHODS = tuple(name for name in METHODS if icrl.METHODS[name].learns_cost)
+FORWARD_METHODS = tuple(name for name in METHODS if not methods.METHODS[name].learns_cost)
+ICRL_METHODS = tuple(name for name in METHODS if methods.METHODS[name].learns_cost)
 USER_ERRORS = (ConfigError, TrainingError, experts.ExpertDataError, ValueError)
 
 
@@ -290,7 +290,7 @@ def train_config(args: argparse.Namespace) -> TrainConfig:
 
 def learns_cost(method: str) -> bool:
     """Whether `method` (a name of the method table, or not) learns the constraint from demonstrations."""
-    return method in icrl.METHODS and icrl.METHODS[method].learns_cost
+    return method in methods.METHODS and methods.METHODS[method].learns_cost
 
 
 def continuous_config(args: argparse.Namespace, method: str) -> TrainConfig:

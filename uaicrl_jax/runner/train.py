@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from uaicrl_jax import __version__, experts, icrl, programs
+from uaicrl_jax import __version__, experts, icrl, methods, programs
 from uaicrl_jax.config import ConfigError, TrainConfig, from_dict, to_dict, validate
 from uaicrl_jax.runner import driver, evaluation, plots
 from uaicrl_jax.runner.checkpoint import UNUSABLE_DIR
@@ -35,7 +35,7 @@ from uaicrl_jax.runner.logging import progress_line, read_metrics, write_json
 def stepped_together(config: TrainConfig) -> int:
     """The most envs that one step call of a run carries, all seeds together: what MuJoCo Warp's
     contact buffer, shared by a batch, is sized for."""
-    method, loop = icrl.METHODS[config.method], config.loop
+    method, loop = methods.METHODS[config.method], config.loop
     sizes = [config.ppo.num_envs, loop.eval_episodes]
     if method.learns_cost:  # the nominal episodes, and both flows' generated ones together
         sizes += [loop.nominal_episodes, 2 * config.ftg.generated if method.augment else 0]
@@ -193,7 +193,7 @@ def versions() -> dict[str, str]:
 def uses_demonstrations(config: TrainConfig) -> bool:
     """Whether a run reads demonstrations: to learn the constraint, or on a tabular task (whose
     cost map and recovery scores are drawn against the expert's cells)."""
-    return icrl.METHODS[config.method].learns_cost or envs.kind(config.env.name) == "tabular"
+    return methods.METHODS[config.method].learns_cost or envs.kind(config.env.name) == "tabular"
 
 
 def load_demonstrations(config: TrainConfig, env) -> tuple[dict | None, dict, Path | None]:
