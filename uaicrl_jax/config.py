@@ -262,11 +262,16 @@ def ppo_checks(ppo: PPOConfig) -> list[tuple[bool, str]]:
     ]  # fmt: skip
 
 
+def model_name(config: TrainConfig) -> str:
+    """The constraint model a run builds: `constraint.model`, else its method's."""
+    return config.constraint.model or METHOD_TABLE[config.method].model
+
+
 def fitted_model(config: TrainConfig) -> str | None:
-    """The constraint model a run fits: `constraint.model`, else its method's; None for a method that
-    learns no cost (or an unknown one)."""
+    """The constraint model a run fits: `model_name`; None for a method that learns no cost (or an
+    unknown one)."""
     method = METHOD_TABLE.get(config.method)
-    return (config.constraint.model or method.model) if method is not None and method.learns_cost else None
+    return model_name(config) if method is not None and method.learns_cost else None
 
 
 def logit_refusal(config: TrainConfig) -> str:

@@ -12,15 +12,15 @@ from typing import Any, Callable
 
 import envs
 from uaicrl_jax import constraints, icrl, methods, policy_iteration
-from uaicrl_jax.config import FTGConfig, TrainConfig
+from uaicrl_jax.config import FTGConfig, TrainConfig, model_name
 from uaicrl_jax.ftg.continuous import ContinuousFTG
 from uaicrl_jax.ftg.discrete import DiscreteFTG
 from uaicrl_jax.icrl_continuous import ContinuousProgram, solver_config
 
 
-def constraint_model(config: TrainConfig, name: str, one_hot_inputs: bool = True, use_action: bool = False):
-    """Constraint model `name` (registered in `constraints`) with the run's constraint section;
-    Gridworld inputs are one-hot cells, continuous ones are not."""
+def constraint_model(config: TrainConfig, one_hot_inputs: bool = True, use_action: bool = False):
+    """The run's constraint model (`config.model_name`, registered in `constraints`) with its constraint
+    section; Gridworld inputs are one-hot cells, continuous ones are not."""
     c = config.constraint
     shared = dict(
         hidden=tuple(c.hidden),
@@ -33,7 +33,7 @@ def constraint_model(config: TrainConfig, name: str, one_hot_inputs: bool = True
         one_hot_inputs=one_hot_inputs,
         use_action=use_action,
     )
-    return constraints.make(name, c, **shared)
+    return constraints.make(model_name(config), c, **shared)
 
 
 def flow_settings(f: FTGConfig) -> dict:
@@ -75,7 +75,7 @@ def build_tabular(config: TrainConfig, env, method: methods.Method) -> icrl.Prog
             projection=s.projection,
             backup=s.backup,
         ),
-        constraint=constraint_model(config, config.constraint.model or method.model),
+        constraint=constraint_model(config),
         nominal_episodes=config.loop.nominal_episodes,
         initial_multiplier=s.lagrange_init,
         ftg=ftg,
@@ -107,12 +107,7 @@ def build_continuous(config: TrainConfig, env, method: methods.Method) -> Contin
     return ContinuousProgram(
         env=env,
         method=method,
-        constraint=constraint_model(
-            config,
-            config.constraint.model or method.model,
-            one_hot_inputs=False,
-            use_action=config.constraint.use_action,
-        ),
+        constraint=constraint_model(config, one_hot_inputs=False, use_action=config.constraint.use_action),
         ppo=solver_config(config, method),
         forward_updates=config.loop.forward_updates,
         nominal_episodes=config.loop.nominal_episodes,
