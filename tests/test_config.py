@@ -6,8 +6,20 @@ import dataclasses
 
 import pytest
 
-from uaicrl_jax.config import RANGES, ConfigError, TrainConfig, from_dict, numeric_fields, validate
-from uaicrl_jax.presets import LOGIT_COEFF, preset
+from uaicrl_jax import constraints
+from uaicrl_jax.config import (
+    RANGES,
+    ConfigError,
+    ConstraintConfig,
+    TrainConfig,
+    fitted_fields,
+    from_dict,
+    method_defaults,
+    numeric_fields,
+    validate,
+)
+from uaicrl_jax.methods import METHODS
+from uaicrl_jax.presets import EPISTEMIC_TERM, LOGIT_COEFF, preset
 
 # the defaults, and a forward-solver preset (its PPO section is the one a run on the task resolves)
 CONFIGS = {"train": (TrainConfig(), validate), "forward": (preset("dlpo", "blocked-halfcheetah"), validate)}
@@ -80,3 +92,29 @@ def test_a_logit_penalty_is_refused_for_a_model_that_would_ignore_it():
         assert validate(preset(method, "point-ledge")).constraint.logit_coeff == LOGIT_COEFF
     as_icrl = with_value(preset("bc2l", "point-ledge"), "constraint.model", "icrl")
     assert validate(with_value(as_icrl, "constraint.logit_coeff", 0.1)).constraint.logit_coeff == 0.1
+
+
+def test_every_preset_records_only_the_constraint_terms_its_model_reads():
+    """Eq. 8's epistemic term (`entropy_coeff`, `ood_scale`) is MC dropout's alone; ICRL's config.json
+    recorded alpha 0.1 on out-of-distribution neighbours that never ran when the presets gave it to
+    every ICRL-family method. On every task and for every method, a model-specific field off its
+    default is one the fitted model reads; set for another model, it is refused in one sentence."""
+    default = ConstraintConfig()
+    configs = [method_defaults(method) for method in METHODS]  # the Gridworld
+    configs += [preset(method, task) for task in ("point-wall", "blocked-halfcheetah") for method in METHODS]
+    for config in configs:
+        changed = {
+            f for f in constraints.model_fields() if getattr(validate(config).constraint, f) != getattr(default, f)
+        }
+        assert changed <= fitted_fields(config), (config.env.name, config.method, changed - fitted_fields(config))
+    for method in ("uaicrl", "uaicrl-nrs"):
+        assert all(getattr(preset(method, "point-wall").constraint, f) == v for f, v in EPISTEMIC_TERM.items())
+    icrl = preset("icrl", "point-wall")
+    assert icrl.constraint.ood_scale == 0 and icrl.constraint.entropy_coeff == default.entropy_coeff
+    refusal = r"constraint.ood_scale=1.0 is read by the mc_dropout constraint models only, and method 'icrl' fits"
+    with pytest.raises(ConfigError, match=refusal):
+        validate(with_value(icrl, "constraint.ood_scale", 1.0))
+    with pytest.raises(ConfigError, match=r"constraint.num_masks=4 is read by the mc_dropout .* method 'ppo-lag'"):
+        validate(with_value(preset("ppo-lag", "point-wall"), "constraint.num_masks", 4))
+    as_mc_dropout = with_value(preset("uaicrl-nda", "point-wall"), "constraint.model", "mc_dropout")
+    assert validate(with_value(as_mc_dropout, "constraint.ood_scale", 1.0)).constraint.ood_scale == 1.0

@@ -66,7 +66,7 @@ class LinearLogit(ICRLConstraint):
 if "test-corridor" not in envs.names():  # a module may be imported twice by a test runner
     envs.register("test-corridor", Corridor, kind="continuous")
     linear = lambda section, **shared: LinearLogit(**shared, logit_coeff=section.logit_coeff)  # noqa: E731
-    constraints.register("test-linear", linear, logit_penalty=True)
+    constraints.register("test-linear", linear, reads=["logit_coeff"])
 
 TINY = ["ppo.num_envs=8", "ppo.rollout_steps=10", "ppo.minibatches=2", "loop.forward_updates=2", "loop.iterations=2",
         "loop.iterations_per_call=1", "loop.nominal_episodes=4", "loop.eval_episodes=4", "loop.nominal_buffer=8",

@@ -274,14 +274,36 @@ def fitted_model(config: TrainConfig) -> str | None:
     return model_name(config) if method is not None and method.learns_cost else None
 
 
-def logit_refusal(config: TrainConfig) -> str:
-    """The sentence that refuses a logit penalty the run's constraint model would not apply."""
+def fitted_fields(config: TrainConfig) -> frozenset[str]:
+    """The constraint-section fields the run's fitted model reads beyond the shared settings (none
+    for a method that learns no cost)."""
+    model = fitted_model(config)
+    return constraints.reads(model) if model in constraints.names() else frozenset()
+
+
+def unread_constraint_field(config: TrainConfig) -> str | None:
+    """The first model-specific constraint field set away from its default that the run's fitted
+    model does not read (it would be recorded in config.json and do nothing); None if there is none."""
+    read = fitted_fields(config)
+    default = ConstraintConfig()
+    for field in constraints.model_fields():
+        if field not in read and _as_tuple(getattr(config.constraint, field)) != _as_tuple(getattr(default, field)):
+            return field
+    return None
+
+
+def _as_tuple(value: Any) -> Any:
+    return tuple(value) if isinstance(value, list) else value
+
+
+def unread_field_refusal(config: TrainConfig, field: str) -> str:
+    """The sentence that refuses constraint `field`, which the run's constraint model would not read."""
     model = fitted_model(config)
     fits = f"fits the {model!r} model" if model else "learns no constraint"
     return (
-        f"constraint.logit_coeff={config.constraint.logit_coeff} is read by the "
-        f"{', '.join(constraints.logit_penalty_models())} constraint models only, and method {config.method!r} "
-        f"{fits}; use 0"
+        f"constraint.{field}={getattr(config.constraint, field)} is read by the "
+        f"{', '.join(constraints.readers(field))} constraint models only, and method {config.method!r} "
+        f"{fits}; use {getattr(ConstraintConfig(), field)}"
     )
 
 
@@ -292,6 +314,7 @@ def validate(config: TrainConfig) -> TrainConfig:
         tabular = envs.kind(config.env.name) == "tabular"
     except ValueError as error:  # an unknown name, in the registry's own sentence
         raise ConfigError(str(error)) from None
+    unread = unread_constraint_field(config)
     checks = [
         (config.method in METHODS, f"method {config.method!r} is not one of {', '.join(METHODS)}"),
         (len(config.seeds) > 0, "at least one seed is needed"),
@@ -300,10 +323,7 @@ def validate(config: TrainConfig) -> TrainConfig:
             f"constraint.model {config.constraint.model!r} is not one of {', '.join(constraints.names())}",
         ),
         (len(set(config.seeds)) == len(config.seeds), f"seeds {list(config.seeds)} repeat a value"),
-        (
-            config.constraint.logit_coeff == 0 or fitted_model(config) in constraints.logit_penalty_models(),
-            logit_refusal(config),
-        ),
+        (unread is None, unread_field_refusal(config, unread) if unread else ""),
         (0.0 <= config.env.random_rate <= 1.0, f"random rate {config.env.random_rate} is outside [0, 1]"),
         (0.0 < config.solver.gamma < 1.0, f"gamma {config.solver.gamma} is outside (0, 1)"),
         (config.solver.temperature >= 0, f"temperature {config.solver.temperature} is negative"),

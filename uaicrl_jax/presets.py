@@ -14,8 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from uaicrl_jax import constraints
-from uaicrl_jax.config import TrainConfig, fitted_model, method_defaults
+from uaicrl_jax.config import TrainConfig, fitted_fields, method_defaults
 from uaicrl_jax.icrl_continuous import solver_config
 from uaicrl_jax.methods import METHODS
 from uaicrl_jax.ppo_lag import PPOConfig
@@ -134,14 +133,15 @@ def icrl_preset(
     method: str, task: str, noise_std: float = 0.1, noise_mode: str = "gaussian", seeds: tuple[int, ...] = (0,)
 ) -> TrainConfig:
     """The config an ICRL-family `method` starts from on continuous `task`: the paper's fixed budget
-    (App. B.3; `solver.budget_from=expert` is the alternative), Eq. 8's epistemic term, the logit
-    penalty (for a model that reads it), and on a task of ICRL_LOOP its preset (`with_task_preset`)."""
+    (App. B.3; `solver.budget_from=expert` is the alternative), Eq. 8's epistemic term and the logit
+    penalty (each for a model that reads it), and on a task of ICRL_LOOP its preset (`with_task_preset`)."""
     config = on_task(method, task, noise_std, noise_mode, seeds)
-    logit_coeff = LOGIT_COEFF if fitted_model(config) in constraints.logit_penalty_models() else 0.0
+    read = fitted_fields(config)
+    terms = {field: value for field, value in {**EPISTEMIC_TERM, "logit_coeff": LOGIT_COEFF}.items() if field in read}
     config = dataclasses.replace(
         config,
         solver=dataclasses.replace(config.solver, budget_from="fixed"),
-        constraint=dataclasses.replace(config.constraint, **EPISTEMIC_TERM, logit_coeff=logit_coeff),
+        constraint=dataclasses.replace(config.constraint, **terms),
     )
     return with_task_preset(config, task, noise_std) if task in ICRL_LOOP else config
 

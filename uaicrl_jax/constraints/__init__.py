@@ -4,13 +4,14 @@
 (`config.ConstraintConfig`) and the settings every model takes (`shared`: hidden sizes, learning
 rate, backward iterations, ...). Add a model with `register(name, factory)`, where
 `factory(section, **shared)` returns a `ConstraintModel`; `--set constraint.model=NAME` selects it.
-A model that reads the section's `logit_coeff` (the logit penalty of the maximum-entropy models) is
-registered with `logit_penalty=True`; a run refuses a non-zero `logit_coeff` for any other model.
+`reads` names the section's fields the factory takes beyond `shared` (ICRL: `logit_coeff`, the
+logit penalty; MC dropout: its masks and Eq. 8's term too); a run refuses any such field set away
+from its default when its model does not read it, so that config.json records only what ran.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any, Callable, Iterable
 
 from uaicrl_jax.constraints.base import ConstraintBatch, ConstraintModel
 from uaicrl_jax.constraints.bc2l import BC2LConstraint
@@ -37,22 +38,38 @@ _MODELS: dict[str, ModelFactory] = {
         logit_coeff=section.logit_coeff,
     ),
 }
-_LOGIT_PENALTY = {"icrl", "mc_dropout"}  # the models that read `logit_coeff`
+# the constraint-section fields each model's factory reads beyond the settings every model takes
+_READS: dict[str, frozenset[str]] = {
+    "icrl": frozenset({"logit_coeff"}),
+    "bc2l": frozenset(),
+    "gacl": frozenset(),
+    "vicrl": frozenset({"vicrl_prior", "vicrl_kl_coeff"}),
+    "mc_dropout": frozenset({"dropout_rate", "num_masks", "entropy_coeff", "ood_scale", "logit_coeff"}),
+}
 
 
-def register(name: str, factory: ModelFactory, logit_penalty: bool = False) -> None:
+def register(name: str, factory: ModelFactory, reads: Iterable[str] = ()) -> None:
     """Add constraint model `name`: `factory(section, **shared)` returns a `ConstraintModel`;
-    `logit_penalty`: the factory reads `section.logit_coeff`."""
+    `reads`: the constraint-section fields it takes from `section` (e.g. `logit_coeff`)."""
     if name in _MODELS:
         raise ValueError(f"constraint model {name!r} is already registered")
     _MODELS[name] = factory
-    if logit_penalty:
-        _LOGIT_PENALTY.add(name)
+    _READS[name] = frozenset(reads)
 
 
-def logit_penalty_models() -> list[str]:
-    """The registered models that read the constraint section's `logit_coeff`."""
-    return [name for name in _MODELS if name in _LOGIT_PENALTY]
+def reads(name: str) -> frozenset[str]:
+    """The constraint-section fields model `name` reads beyond the shared settings."""
+    return _READS[name]
+
+
+def model_fields() -> list[str]:
+    """The constraint-section fields some registered model reads, in a fixed order."""
+    return sorted(set().union(*_READS.values()))
+
+
+def readers(field: str) -> list[str]:
+    """The registered models that read constraint-section `field`."""
+    return [name for name in _MODELS if field in _READS[name]]
 
 
 def names() -> list[str]:
@@ -72,8 +89,10 @@ __all__ = [
     "ConstraintModel",
     "ICRLConstraint",
     "ModelFactory",
-    "logit_penalty_models",
     "make",
+    "model_fields",
     "names",
+    "readers",
+    "reads",
     "register",
 ]
