@@ -314,7 +314,6 @@ def validate(config: TrainConfig) -> TrainConfig:
         tabular = envs.kind(config.env.name) == "tabular"
     except ValueError as error:  # an unknown name, in the registry's own sentence
         raise ConfigError(str(error)) from None
-    unread = unread_constraint_field(config)
     checks = [
         (config.method in METHODS, f"method {config.method!r} is not one of {', '.join(METHODS)}"),
         (len(config.seeds) > 0, "at least one seed is needed"),
@@ -323,7 +322,6 @@ def validate(config: TrainConfig) -> TrainConfig:
             f"constraint.model {config.constraint.model!r} is not one of {', '.join(constraints.names())}",
         ),
         (len(set(config.seeds)) == len(config.seeds), f"seeds {list(config.seeds)} repeat a value"),
-        (unread is None, unread_field_refusal(config, unread) if unread else ""),
         (0.0 <= config.env.random_rate <= 1.0, f"random rate {config.env.random_rate} is outside [0, 1]"),
         (0.0 < config.solver.gamma < 1.0, f"gamma {config.solver.gamma} is outside (0, 1)"),
         (config.solver.temperature >= 0, f"temperature {config.solver.temperature} is negative"),
@@ -391,6 +389,9 @@ def validate(config: TrainConfig) -> TrainConfig:
     except ValueError as error:
         raise ConfigError(str(error)) from None
     check_ranges(config)
+    unread = unread_constraint_field(config)  # after the values' own checks: a bad value is named first
+    if unread is not None:
+        raise ConfigError(unread_field_refusal(config, unread))
     return config
 
 
