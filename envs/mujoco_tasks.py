@@ -218,6 +218,11 @@ class MujocoTask:
             object.__setattr__(self, "naconmax", per_world * self.worlds)
         object.__setattr__(self, "action_low", np.asarray(model.actuator_ctrlrange[:, 0], np.float32))
         object.__setattr__(self, "action_high", np.asarray(model.actuator_ctrlrange[:, 1], np.float32))
+        # a run's program resets and steps the task in several places (training, sampling, FTG,
+        # evaluation): each is traced once per argument shapes and the trace spliced in at every
+        # call (inline=True: the program stays the same, only MJX's Python tracing is saved)
+        object.__setattr__(self, "_traced_reset", jax.jit(self._reset, inline=True))
+        object.__setattr__(self, "_traced_step", jax.jit(self._step_with_noise, inline=True))
 
     # ---- sizes ------------------------------------------------------------------------------
     @property
@@ -263,6 +268,10 @@ class MujocoTask:
         return jnp.concatenate(parts)
 
     def reset(self, key: jax.Array) -> State:
+        """A new episode: the benchmark's reset noise around the model's initial pose."""
+        return self._traced_reset(key)
+
+    def _reset(self, key: jax.Array) -> State:
         rng, qpos_key, qvel_key = jax.random.split(key, 3)
         data = self.empty_data()
         qpos_law, qpos_scale = self.spec.reset_qpos
@@ -308,6 +317,9 @@ class MujocoTask:
 
     def step_with_noise(self, state: State, action: jax.Array, noise_std: float | jax.Array) -> State:
         """`step` with the noise scale as an argument, so one program serves several sigmas."""
+        return self._traced_step(state, action, noise_std)
+
+    def _step_with_noise(self, state: State, action: jax.Array, noise_std: float | jax.Array) -> State:
         data, t = state.pipeline_state["data"], state.pipeline_state["t"]
         action = jnp.clip(action, self.action_low, self.action_high).astype(data.qpos.dtype)
         next_data, overflowed = self.physics_step(data, action)

@@ -247,8 +247,9 @@ def test_on_the_cpu_a_task_runs_rk4_as_a_rolled_scan(monkeypatch):
     assert env.mj_model.opt.integrator == 1 and jax.default_backend() == "cpu"  # mjINT_RK4
     state, action = env.reset(jax.random.PRNGKey(0)), jnp.zeros(env.action_size)
 
-    def loops() -> int:  # a new function each call, so that jit traces it again
-        return jax.jit(lambda s, a: env.step(s, a)).lower(state, action).as_text().count("stablehlo.while")
+    def loops() -> int:  # a new env each call, so that its step is traced again
+        step = envs.make("biased-pendulum").step
+        return jax.jit(step).lower(state, action).as_text().count("stablehlo.while")
 
     on_cpu = loops()
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
