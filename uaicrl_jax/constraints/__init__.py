@@ -22,30 +22,8 @@ from uaicrl_jax.constraints.vicrl import VICRLConstraint
 
 ModelFactory = Callable[..., ConstraintModel]  # (constraint section, **shared settings) -> model
 
-_MODELS: dict[str, ModelFactory] = {
-    "icrl": lambda section, **shared: ICRLConstraint(**shared, logit_coeff=section.logit_coeff),
-    "bc2l": lambda section, **shared: BC2LConstraint(**shared),
-    "gacl": lambda section, **shared: GACLDiscriminator(**shared),
-    "vicrl": lambda section, **shared: VICRLConstraint(
-        **shared, prior=tuple(section.vicrl_prior), kl_coeff=section.vicrl_kl_coeff
-    ),
-    "mc_dropout": lambda section, **shared: MCDropoutConstraint(
-        **shared,
-        dropout_rate=section.dropout_rate,
-        num_masks=section.num_masks,
-        entropy_coeff=section.entropy_coeff,
-        ood_scale=section.ood_scale,
-        logit_coeff=section.logit_coeff,
-    ),
-}
-# the constraint-section fields each model's factory reads beyond the settings every model takes
-_READS: dict[str, frozenset[str]] = {
-    "icrl": frozenset({"logit_coeff"}),
-    "bc2l": frozenset(),
-    "gacl": frozenset(),
-    "vicrl": frozenset({"vicrl_prior", "vicrl_kl_coeff"}),
-    "mc_dropout": frozenset({"dropout_rate", "num_masks", "entropy_coeff", "ood_scale", "logit_coeff"}),
-}
+_MODELS: dict[str, ModelFactory] = {}
+_READS: dict[str, frozenset[str]] = {}  # the section fields each factory reads beyond the shared settings
 
 
 def register(name: str, factory: ModelFactory, reads: Iterable[str] = ()) -> None:
@@ -55,6 +33,24 @@ def register(name: str, factory: ModelFactory, reads: Iterable[str] = ()) -> Non
         raise ValueError(f"constraint model {name!r} is already registered")
     _MODELS[name] = factory
     _READS[name] = frozenset(reads)
+
+
+register("icrl", lambda section, **shared: ICRLConstraint(**shared, logit_coeff=section.logit_coeff), ["logit_coeff"])
+register("bc2l", lambda section, **shared: BC2LConstraint(**shared))
+register("gacl", lambda section, **shared: GACLDiscriminator(**shared))
+register(
+    "vicrl",
+    lambda section, **shared: VICRLConstraint(
+        **shared, prior=tuple(section.vicrl_prior), kl_coeff=section.vicrl_kl_coeff
+    ),
+    ["vicrl_prior", "vicrl_kl_coeff"],
+)
+_MC_DROPOUT_FIELDS = ("dropout_rate", "num_masks", "entropy_coeff", "ood_scale", "logit_coeff")
+register(
+    "mc_dropout",
+    lambda section, **shared: MCDropoutConstraint(**shared, **{f: getattr(section, f) for f in _MC_DROPOUT_FIELDS}),
+    _MC_DROPOUT_FIELDS,
+)
 
 
 def reads(name: str) -> frozenset[str]:
