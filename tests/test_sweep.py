@@ -69,6 +69,21 @@ def test_a_held_cell_is_skipped_and_a_cell_stopped_early_is_partial(tmp_path, ca
     assert json.loads((out / "cells" / "method=pi-lag" / "results.json").read_text())["iterations"] == 4
 
 
+def test_a_spec_includes_another_under_its_own_fields(tmp_path):
+    axes = 'method = ["icrl", "uaicrl"]\n"env.random_rate" = [0.01, 0.05]\n'
+    write_spec(tmp_path / "base.toml", axes, fixed='"solver.gamma" = 0.9\n', combine="zip")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "fixes.toml").write_text('include = "../base.toml"\n[fixed]\nmethod = "pi-lag"\nseeds = [4]\n')
+    fixes = sweep.cells(sweep.load_spec(tmp_path / "sub" / "fixes.toml"))
+    assert [c.name for c in fixes] == ["random_rate=0.01", "random_rate=0.05"]  # the fixed field's axis is dropped
+    assert {(c.values["method"], c.values["solver.gamma"], tuple(c.values["seeds"])) for c in fixes} == {
+        ("pi-lag", 0.9, (4,))
+    }
+    (tmp_path / "axes.toml").write_text('include = "base.toml"\ncombine = "product"\n[axes]\nseeds = [[0], [1]]\n')
+    swept = sweep.cells(sweep.load_spec(tmp_path / "axes.toml"))
+    assert [c.name for c in swept] == ["seeds=0", "seeds=1"] and swept[0].values["solver.gamma"] == 0.9
+
+
 @pytest.mark.parametrize(
     "text, message",
     [
@@ -82,6 +97,9 @@ def test_a_held_cell_is_skipped_and_a_cell_stopped_early_is_partial(tmp_path, ca
         ("[axes\n", "is not a readable TOML file"),
         ('[fixed]\n"expert.path" = "e/{env.bogus}.npz"\n[axes]\nmethod = ["icrl"]\n', "{env.bogus} names no field"),
         ('[resources]\ngpu = 1\n[axes]\nmethod = ["icrl"]\n', "[resources] gpu = 1 in"),
+        ('include = "bad.toml"\n[axes]\nmethod = ["icrl"]\n', "includes a spec that includes it"),
+        ('include = "none.toml"\n', "none.toml' is not a readable TOML file"),
+        ("include = 3\n", "include = 3 in"),
     ],
 )
 def test_a_bad_spec_gets_one_sentence_before_anything_runs(tmp_path, capsys, text, message):

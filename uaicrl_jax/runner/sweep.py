@@ -12,6 +12,9 @@ The spec names config fields as `--set` does (dotted):
     "env.random_rate" = [0.01, 0.05]
 
 A text value may name other fields of its cell: `"expert.path" = "experts/{env.name}-{env.noise_std}.npz"`.
+`include = "base.toml"` (a path from the spec's folder) starts from another spec: its [fixed] and
+[resources] under this spec's, its combine unless this one sets one, its [axes] unless this spec has
+an [axes] (an included axis over a field this spec fixes is dropped).
 A cell starts from its method's config on its env (`presets.preset` on a continuous task, at the
 cell's `env.noise_std` and `env.noise_mode`; the method's defaults on a tabular one), then takes
 every field of the cell. Cells whose configs differ only in numbers (`lanes.signature`: seeds,
@@ -47,7 +50,7 @@ CELL_NUMBERS = ("optimal_feasible_reward",)  # results.json numbers of a whole c
 PARTIAL_EXIT = 75  # EX_TEMPFAIL: some cell stopped before its budget; run the sweep again
 COMBINES = ("product", "zip")
 PLACEHOLDER = re.compile(r"\{([^{}]+)\}")  # `{env.name}` in a text value: that field of the cell
-SPEC_KEYS = {"combine", "fixed", "axes", "resources"}
+SPEC_KEYS = {"include", "combine", "fixed", "axes", "resources"}
 RESOURCES = {"cpus": int, "gpus": int, "timeout_min": int, "mem_gb": (int, float), "partition": str}
 
 
@@ -65,8 +68,9 @@ class Cell:
     values: dict[str, Any]  # every field it sets: the fixed ones and its axes' values
 
 
-def load_spec(path: Path) -> Spec:
-    """The spec in TOML file `path`; a malformed one is refused in one sentence."""
+def spec_table(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The TOML of spec `path` with the specs it includes merged under it; refused in one sentence
+    if a file is unreadable, has an unknown key or includes itself."""
     try:
         data = tomllib.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
@@ -76,6 +80,24 @@ def load_spec(path: Path) -> Spec:
         raise ConfigError(
             f"sweep spec {str(path)!r} has no key {unknown[0]!r}; its keys are {', '.join(sorted(SPEC_KEYS))}"
         )
+    if "include" not in data:
+        return data
+    included = data.pop("include")
+    if not isinstance(included, str):
+        raise ConfigError(f"include = {included!r} in {str(path)!r} is not the path of a spec (text)")
+    base_path = (Path(path).parent / included).resolve()
+    if base_path in seen + (Path(path).resolve(),):
+        raise ConfigError(f"include = {included!r} in {str(path)!r} includes a spec that includes it")
+    base = spec_table(base_path, seen + (Path(path).resolve(),))
+    fixed = base.get("fixed", {}) | data.get("fixed", {})
+    axes = data["axes"] if "axes" in data else {k: v for k, v in base.get("axes", {}).items() if k not in fixed}
+    merged = {"fixed": fixed, "axes": axes, "resources": base.get("resources", {}) | data.get("resources", {})}
+    return merged | {"combine": data.get("combine", base.get("combine", "product"))}
+
+
+def load_spec(path: Path) -> Spec:
+    """The spec in TOML file `path` (with what it includes); a malformed one is refused in one sentence."""
+    data = spec_table(path)
     spec = Spec(data.get("fixed", {}), data.get("axes", {}), data.get("combine", "product"), data.get("resources", {}))
     for name, value in spec.resources.items():
         if name not in RESOURCES or not isinstance(value, RESOURCES[name]) or isinstance(value, bool):
