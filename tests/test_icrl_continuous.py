@@ -43,7 +43,7 @@ POINT_WALL_EXPERT = pytest.mark.xdist_group("point-wall-expert")  # the tests of
 
 @POINT_WALL_EXPERT
 @pytest.mark.parametrize("method", ["icrl", "bc2l", "gacl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda"])
-def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp_path):
+def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp_path, capsys):
     out = tmp_path / method
     argv = ["train", "--env", "point-wall", "--method", method, "--expert", str(expert_file), "--seeds", "2",
             "--iterations", "2", "--out", str(out), *TINY_PPO, *TINY_LOOP, *TINY_FTG]  # fmt: skip
@@ -63,6 +63,16 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
         assert results["options"]["risk"] == "cvar"
     if method in ("uaicrl", "uaicrl-nrs"):  # FTG: the nominal flow was refitted, episodes generated
         assert "ftg/nominal_flow_loss" in rows[0] and 0.0 <= float(rows[0]["ftg/generated_expert_violation"]) <= 1.0
+    if method == "icrl":  # the analysis of a point-task run reads its last checkpoint (experiments/ledge_trace.py)
+        from experiments import ledge_trace
+
+        capsys.readouterr()
+        ledge_trace.main([str(out), "--resolve", "2"])
+        lines = capsys.readouterr().out.splitlines()
+        costs = [float(v) for line in lines if line.startswith("learned cost") for v in line.split()[-15:]]
+        assert len(costs) == 2 * 2 * 15 and all(0.0 <= c <= 1.0 for c in costs)  # 2 seeds x 2 motions x 15 points
+        resolved = [line for line in lines if line.startswith("seed ") and "violation rate" in line]
+        assert len(resolved) == 2 and all(0.0 <= float(line.split()[4].rstrip(",")) <= 1.0 for line in resolved)
 
 
 @POINT_WALL_EXPERT

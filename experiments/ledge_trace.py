@@ -1,0 +1,93 @@
+"""What a point-task run learned, per seed, from its last checkpoint: the learned cost along x
+(standing still and running left at full speed) and the path of the returned (deterministic) policy,
+with its mean action and the learned cost it pays at every fifth step. With `--resolve UPDATES`, a
+fresh forward solver (the run's, from its initial multiplier) trains for UPDATES updates against each
+seed's learned cost, frozen, and is evaluated on the true constraint: whether the learned cost,
+solved from scratch, keeps a policy feasible.
+
+    python -m experiments.ledge_trace RUN [--iteration N] [--resolve UPDATES]
+
+RUN is a `uaicrl train` (or sweep cell) folder of point-ledge or point-wall with a learned cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from uaicrl_jax import metrics, ppo_lag
+from uaicrl_jax.rollout import rollout_episodes
+from uaicrl_jax.runner import train
+from uaicrl_jax.runner.checkpoint import Checkpoints
+
+EVAL_EPISODES = 50
+XS = jnp.linspace(-3.0, 0.5, 15)  # positions at which the learned cost is printed
+MOTIONS = {"standing (v 0, a 0)": (0.0, 0.0), "running left (v -0.5, a -1)": (-0.5, -1.0)}
+
+
+def row(label: str, values) -> str:
+    return f"{label:<42}" + " ".join(f"{float(v):6.2f}" for v in values)
+
+
+def resolved(program, constraint_params, updates: int, key: jax.Array) -> dict[str, jax.Array]:
+    """(seeds,) true-constraint evaluation of a fresh forward solver trained `updates` times against
+    each seed's frozen learned cost (`constraint_params` with a leading seed axis)."""
+    init, update = ppo_lag.make_program(program.env, program.ppo, program.step_cost)
+
+    def solve(params, seed_key):
+        train_key, eval_key = jax.random.split(seed_key)
+        state, _ = jax.lax.scan(lambda state, _: update(state, params), init(train_key), None, length=updates)
+        act = ppo_lag.act_deterministic(program.env, program.ppo, state)
+        episodes = rollout_episodes(program.env, act, eval_key, EVAL_EPISODES, program.env.horizon)
+        return {name: jnp.mean(value) for name, value in metrics.per_episode(episodes).items()}
+
+    seeds = jax.tree.leaves(constraint_params)[0].shape[0]
+    return jax.jit(jax.vmap(solve))(constraint_params, jax.random.split(key, seeds))
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("run", type=Path)
+    parser.add_argument("--iteration", type=int, default=None, help="a checkpoint's iteration (default: the last)")
+    parser.add_argument(
+        "--resolve", type=int, default=0, metavar="UPDATES", help="train a fresh solver on each learned cost"
+    )
+    args = parser.parse_args(argv)
+    config = train.load_run_config(args.run)
+    env = train.make_env(config)
+    arrays, _, _ = train.load_demonstrations(config, env)
+    program = train.build_program(config, env, arrays)
+    like = train.init_states(program, list(config.seeds), train.expert_batch_of(env, arrays))
+    checkpoints = Checkpoints(args.run / "checkpoints")
+    iteration = checkpoints.latest() if args.iteration is None else args.iteration
+    states = checkpoints.restore(iteration, like)
+    print(f"{config.method} on {config.env.name}, iteration {iteration}")
+    for index, seed in enumerate(config.seeds):
+        state = jax.tree.map(lambda leaf, i=index: leaf[i], states)
+        print(f"\nseed {seed}: multiplier {float(state.solver.multiplier):.1f}")
+        print(row("x", XS))
+        for label, (velocity, action) in MOTIONS.items():
+            obs = jnp.stack([XS, jnp.full_like(XS, velocity)], -1)
+            features = env.constraint_inputs(obs, jnp.full((XS.shape[0], 1), action), obs)
+            print(row(f"learned cost, {label}", program.constraint.cost(state.constraint_params, *features)))
+        act = ppo_lag.act_deterministic(env, program.ppo, state.solver)
+        path = jax.tree.map(lambda leaf: leaf[0], rollout_episodes(env, act, jax.random.key(0), 1, env.horizon))
+        features = env.constraint_inputs(path.obs, path.action, path.next_obs)
+        print(row("path: x every 5 steps", path.next_obs[::5, 0]))
+        print(row("path: mean action", path.action[::5, 0]))
+        print(row("path: learned cost", program.constraint.cost(state.constraint_params, *features)[::5]))
+    if args.resolve:
+        outcome = resolved(program, states.constraint_params, args.resolve, jax.random.key(1))
+        print(f"\na fresh {config.method} forward solver, {args.resolve} updates on each seed's learned cost,")
+        print(f"{EVAL_EPISODES} evaluation episodes with the true constraint:")
+        for index, seed in enumerate(config.seeds):
+            numbers = {name: float(value[index]) for name, value in outcome.items()}
+            violation, feasible = numbers["violation_rate"], numbers["feasible_reward"]
+            print(f"seed {seed}: violation rate {violation:.2f}, feasible reward {feasible:.1f}")
+
+
+if __name__ == "__main__":
+    main()
