@@ -85,14 +85,18 @@ def spec_table(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     included = data.pop("include")
     if not isinstance(included, str):
         raise ConfigError(f"include = {included!r} in {str(path)!r} is not the path of a spec (text)")
+    seen = seen + (Path(path).resolve(),)
     base_path = (Path(path).parent / included).resolve()
-    if base_path in seen + (Path(path).resolve(),):
+    if base_path in seen:
         raise ConfigError(f"include = {included!r} in {str(path)!r} includes a spec that includes it")
-    base = spec_table(base_path, seen + (Path(path).resolve(),))
-    fixed = base.get("fixed", {}) | data.get("fixed", {})
-    axes = data["axes"] if "axes" in data else {k: v for k, v in base.get("axes", {}).items() if k not in fixed}
-    merged = {"fixed": fixed, "axes": axes, "resources": base.get("resources", {}) | data.get("resources", {})}
-    return merged | {"combine": data.get("combine", base.get("combine", "product"))}
+    base, own_fixed = spec_table(base_path, seen), data.get("fixed", {})
+    axes = data["axes"] if "axes" in data else {k: v for k, v in base.get("axes", {}).items() if k not in own_fixed}
+    return {
+        "fixed": base.get("fixed", {}) | own_fixed,
+        "axes": axes,
+        "resources": base.get("resources", {}) | data.get("resources", {}),
+        "combine": data.get("combine", base.get("combine", "product")),
+    }
 
 
 def load_spec(path: Path) -> Spec:
