@@ -18,7 +18,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from uaicrl_jax import metrics, ppo_lag
+from uaicrl_jax import ppo_lag
 from uaicrl_jax.rollout import rollout_episodes
 from uaicrl_jax.runner import train
 from uaicrl_jax.runner.checkpoint import Checkpoints
@@ -32,20 +32,21 @@ def row(label: str, values) -> str:
     return f"{label:<42}" + " ".join(f"{float(v):6.2f}" for v in values)
 
 
-def resolved(program, constraint_params, updates: int, key: jax.Array) -> dict[str, jax.Array]:
-    """(seeds,) true-constraint evaluation of a fresh forward solver trained `updates` times against
-    each seed's frozen learned cost (`constraint_params` with a leading seed axis)."""
-    init, update = ppo_lag.make_program(program.env, program.ppo, program.step_cost)
+def resolved(program, states, expert, updates: int, key: jax.Array) -> dict[str, jax.Array]:
+    """(seeds,) true-constraint evaluation (the program's own) of a fresh forward solver trained
+    `updates` times against each seed's frozen learned cost (`states`: the run's, seeds first), with
+    the run's budget (the demonstrations' learned cost under `solver.budget_from=expert`)."""
+    init, update = program.solver
 
-    def solve(params, seed_key):
+    def solve(state, seed_key):
         train_key, eval_key = jax.random.split(seed_key)
-        state, _ = jax.lax.scan(lambda state, _: update(state, params), init(train_key), None, length=updates)
-        act = ppo_lag.act_deterministic(program.env, program.ppo, state)
-        episodes = rollout_episodes(program.env, act, eval_key, EVAL_EPISODES, program.env.horizon)
-        return {name: jnp.mean(value) for name, value in metrics.per_episode(episodes).items()}
+        params = state.constraint_params
+        budget = program.expert_step_cost(params, expert) if program.budget_from_expert else None
+        fresh, _ = jax.lax.scan(lambda s, _: update(s, params, budget), init(train_key), None, length=updates)
+        episodes = program.evaluate(state.replace(solver=fresh), eval_key, EVAL_EPISODES, None)
+        return {name: jnp.mean(value) for name, value in episodes.items()}
 
-    seeds = jax.tree.leaves(constraint_params)[0].shape[0]
-    return jax.jit(jax.vmap(solve))(constraint_params, jax.random.split(key, seeds))
+    return jax.jit(jax.vmap(solve))(states, jax.random.split(key, states.iteration.shape[0]))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -60,7 +61,8 @@ def main(argv: list[str] | None = None) -> None:
     env = train.make_env(config)
     arrays, _, _ = train.load_demonstrations(config, env)
     program = train.build_program(config, env, arrays)
-    like = train.init_states(program, list(config.seeds), train.expert_batch_of(env, arrays))
+    expert = train.expert_batch_of(env, arrays)
+    like = train.init_states(program, list(config.seeds), expert)
     checkpoints = Checkpoints(args.run / "checkpoints")
     iteration = checkpoints.latest() if args.iteration is None else args.iteration
     states = checkpoints.restore(iteration, like)
@@ -80,7 +82,7 @@ def main(argv: list[str] | None = None) -> None:
         print(row("path: mean action", path.action[::5, 0]))
         print(row("path: learned cost", program.constraint.cost(state.constraint_params, *features)[::5]))
     if args.resolve:
-        outcome = resolved(program, states.constraint_params, args.resolve, jax.random.key(1))
+        outcome = resolved(program, states, expert, args.resolve, jax.random.key(1))
         print(f"\na fresh {config.method} forward solver, {args.resolve} updates on each seed's learned cost,")
         print(f"{EVAL_EPISODES} evaluation episodes with the true constraint:")
         for index, seed in enumerate(config.seeds):
