@@ -7,7 +7,8 @@ solved from scratch, keeps a policy feasible.
 
     python -m experiments.ledge_trace RUN [--iteration N] [--resolve UPDATES]
 
-RUN is a `uaicrl train` (or sweep cell) folder of point-ledge or point-wall with a learned cost.
+RUN is a `uaicrl train` folder or a sweep cell (its own checkpoints or its group's) of point-ledge or
+point-wall with a learned cost.
 """
 
 from __future__ import annotations
@@ -20,8 +21,7 @@ import jax.numpy as jnp
 
 from uaicrl_jax import ppo_lag
 from uaicrl_jax.rollout import rollout_episodes
-from uaicrl_jax.runner import train
-from uaicrl_jax.runner.checkpoint import Checkpoints
+from uaicrl_jax.runner import lanes, train
 
 EVAL_EPISODES = 50
 XS = jnp.linspace(-3.0, 0.5, 15)  # positions at which the learned cost is printed
@@ -36,13 +36,10 @@ def resolved(program, states, expert, updates: int, key: jax.Array) -> dict[str,
     """(seeds,) true-constraint evaluation (the program's own) of a fresh forward solver trained
     `updates` times against each seed's frozen learned cost (`states`: the run's, seeds first), with
     the run's budget (the demonstrations' learned cost under `solver.budget_from=expert`)."""
-    init, update = program.solver
 
     def solve(state, seed_key):
         train_key, eval_key = jax.random.split(seed_key)
-        params = state.constraint_params
-        budget = program.expert_step_cost(params, expert) if program.budget_from_expert else None
-        fresh, _ = jax.lax.scan(lambda s, _: update(s, params, budget), init(train_key), None, length=updates)
+        fresh = program.fresh_solve(state.constraint_params, expert, updates, train_key)
         episodes = program.evaluate(state.replace(solver=fresh), eval_key, EVAL_EPISODES, None)
         return {name: jnp.mean(value) for name, value in episodes.items()}
 
@@ -63,9 +60,7 @@ def main(argv: list[str] | None = None) -> None:
     program = train.build_program(config, env, arrays)
     expert = train.expert_batch_of(env, arrays)
     like = train.init_states(program, list(config.seeds), expert)
-    checkpoints = Checkpoints(args.run / "checkpoints")
-    iteration = checkpoints.latest() if args.iteration is None else args.iteration
-    states = checkpoints.restore(iteration, like)
+    iteration, states = lanes.restore_trained(args.run, like, args.iteration)
     print(f"{config.method} on {config.env.name}, iteration {iteration}")
     for index, seed in enumerate(config.seeds):
         state = jax.tree.map(lambda leaf, i=index: leaf[i], states)

@@ -29,6 +29,7 @@ EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
         ("ledge_uaicrl_005", 2, 2),
         ("ledge_uaicrl_noise", 6, 4),
         ("ledge_uaicrl_parts", 2, 2),
+        ("ledge_resolve", 3, 3),
     ],
 )
 def test_each_paper_spec_plans_its_cells_as_few_programs(spec, cells, programs, tmp_path):

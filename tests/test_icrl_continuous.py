@@ -45,8 +45,9 @@ POINT_WALL_EXPERT = pytest.mark.xdist_group("point-wall-expert")  # the tests of
 @pytest.mark.parametrize("method", ["icrl", "bc2l", "gacl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda"])
 def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp_path, capsys):
     out = tmp_path / method
+    resolve = ["--set", "loop.resolve_updates=2"] if method == "icrl" else []
     argv = ["train", "--env", "point-wall", "--method", method, "--expert", str(expert_file), "--seeds", "2",
-            "--iterations", "2", "--out", str(out), *TINY_PPO, *TINY_LOOP, *TINY_FTG]  # fmt: skip
+            "--iterations", "2", "--out", str(out), *TINY_PPO, *TINY_LOOP, *TINY_FTG, *resolve]  # fmt: skip
     assert main(argv) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["method"] == method and len(results["per_seed"]) == 2
@@ -63,7 +64,8 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
         assert results["options"]["risk"] == "cvar"
     if method in ("uaicrl", "uaicrl-nrs"):  # FTG: the nominal flow was refitted, episodes generated
         assert "ftg/nominal_flow_loss" in rows[0] and 0.0 <= float(rows[0]["ftg/generated_expert_violation"]) <= 1.0
-    if method == "icrl":  # the analysis of a point-task run reads its last checkpoint (experiments/ledge_trace.py)
+    if method == "icrl":  # the resolve protocol; the analysis of a point-task run (experiments/ledge_trace.py)
+        assert_resolve_protocol_is_a_fresh_solve(out, results)
         from experiments import ledge_trace
 
         capsys.readouterr()
@@ -73,6 +75,33 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
         assert len(costs) == 2 * 2 * 15 and all(0.0 <= c <= 1.0 for c in costs)  # 2 seeds x 2 motions x 15 points
         resolved = [line for line in lines if line.startswith("seed ") and "violation rate" in line]
         assert len(resolved) == 2 and all(0.0 <= float(line.split()[4].rstrip(",")) <= 1.0 for line in resolved)
+
+
+def assert_resolve_protocol_is_a_fresh_solve(out, results: dict) -> None:
+    """results.json's resolve_* of a run with loop.resolve_updates=2 are the true-constraint episodes
+    of a solver started afresh (not the loop's) and trained 2 updates against the returned learned
+    cost, on the keys of the run's own evaluation episodes."""
+    import jax
+
+    from uaicrl_jax.runner import evaluation, train
+    from uaicrl_jax.runner.checkpoint import Checkpoints
+
+    assert set(results["protocols"]) == {"own", "resolve"} and results["resolve_updates"] == 2
+    config = train.load_run_config(out)
+    env = train.make_env(config)
+    arrays, _, _ = train.load_demonstrations(config, env)
+    program, expert = train.build_program(config, env, arrays), train.expert_batch_of(env, arrays)
+    states = Checkpoints(out / "checkpoints").restore(2, train.init_states(program, [0, 1], expert))
+    for index, key in enumerate(evaluation.evaluation_keys([0, 1])):
+        state = jax.tree.map(lambda leaf, i=index: leaf[i], states)
+        solve_key = jax.random.fold_in(key, evaluation.RESOLVE_STREAM)
+        fresh = program.fresh_solve(state.constraint_params, expert, 2, solve_key)
+        # observations seen: the fresh solver's 2 updates of 8 envs x 16 steps; the loop's 2 x 2
+        assert round(float(fresh.obs_stats.count)) == 2 * 8 * 16 < round(float(state.solver.obs_stats.count))
+        episodes = program.evaluate(state.replace(solver=fresh), key, 4, None)
+        row = results["per_seed"][index]
+        for name in ("violation_rate", "feasible_reward", "reward", "episode_cost"):
+            assert row[f"resolve_{name}"] == pytest.approx(float(np.mean(episodes[name])), abs=1e-5)
 
 
 @POINT_WALL_EXPERT
@@ -102,8 +131,28 @@ def test_point_wall_demonstrations_are_lanes_of_one_program(method, expert_file,
     assert main(["sweep", str(spec), "--out", str(out)]) == 0
     grouped = json.loads((out / "cells" / grid[1].name / "results.json").read_text())
     assert_same_results(grouped, train(sweep.cell_config(grid[1], tmp_path / "alone"), log=lambda _: None))
+    assert_cell_restores_its_lanes(out / "cells" / grid[1].name, tmp_path / "alone" / "cells" / grid[1].name)
     first, second = (json.loads((out / "cells" / c.name / "config.json").read_text()) for c in grid)
     assert first["inputs"]["expert"]["sha256"] != second["inputs"]["expert"]["sha256"]
+
+
+def assert_cell_restores_its_lanes(cell, alone) -> None:
+    """A sweep cell trained as lanes of a group keeps no checkpoint of its own: its states restore
+    from its lanes of the group's, the states it trains to alone."""
+    import jax
+
+    from uaicrl_jax.runner import lanes, train
+
+    config = train.load_run_config(cell)
+    env = train.make_env(config)
+    arrays, _, _ = train.load_demonstrations(config, env)
+    program = train.build_program(config, env, arrays)
+    like = train.init_states(program, list(config.seeds), train.expert_batch_of(env, arrays))
+    assert not (cell / "checkpoints").exists()
+    (done, grouped), (_, single) = lanes.restore_trained(cell, like), lanes.restore_trained(alone, like)
+    assert done == 2
+    for got, want in zip(jax.tree.leaves(grouped.constraint_params), jax.tree.leaves(single.constraint_params)):
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
 
 
 @POINT_WALL_EXPERT

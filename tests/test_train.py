@@ -110,3 +110,17 @@ def test_the_feasible_final_solve_runs_and_is_refused_where_it_does_not_apply(tm
         validate(method_config("uaicrl", ["solver.final_solve=last"]))
     with pytest.raises(ConfigError, match="solver.final_solve=feasible is for Gridworld runs, not env 'point-wall'"):
         validate(method_config("uaicrl", ["solver.final_solve=feasible", "env.name=point-wall"]))
+
+
+def test_the_resolve_protocol_is_refused_where_it_does_not_apply():
+    """`loop.resolve_updates` re-solves a learned constraint on a continuous task: a Gridworld run (which
+    always re-solves exactly), a method that learns no constraint and a negative count are refused."""
+    from uaicrl_jax.config import ConfigError, validate
+
+    assert validate(method_config("uaicrl", ["loop.resolve_updates=10", "env.name=point-wall"]))
+    with pytest.raises(ConfigError, match="loop.resolve_updates=10 is for continuous tasks"):
+        validate(method_config("icrl", ["loop.resolve_updates=10"]))
+    with pytest.raises(ConfigError, match="re-solves a learned constraint, and method 'ppo-lag' learns none"):
+        validate(method_config("ppo-lag", ["loop.resolve_updates=10", "env.name=point-wall"]))
+    with pytest.raises(ConfigError, match="loop.resolve_updates=-1 is outside >= 0"):
+        validate(method_config("icrl", ["loop.resolve_updates=-1", "env.name=point-wall"]))

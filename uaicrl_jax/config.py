@@ -121,6 +121,9 @@ class LoopConfig:
     selection: str = "agreement"
     forward_updates: int = 20  # continuous tasks: PPO updates per iteration (ICRL: authors' 200k steps = 20 x 10,240)
     max_seconds: float = 0.0  # stop after the first chunk that ends past this wall time; 0: no limit
+    # continuous tasks, learned cost: results also score a fresh forward solver trained this many
+    # updates on the returned constraint, frozen (results.json resolve_*); 0: off
+    resolve_updates: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -196,7 +199,7 @@ RANGES: dict[str, tuple] = {
     "ftg.batch_trajectories": AT_LEAST_0,
     "loop.iterations": AT_LEAST_1, "loop.iterations_per_call": AT_LEAST_1, "loop.nominal_episodes": AT_LEAST_1,
     "loop.nominal_buffer": AT_LEAST_0, "loop.eval_episodes": AT_LEAST_1, "loop.forward_updates": AT_LEAST_1,
-    "loop.max_seconds": AT_LEAST_0, "loop.eval_cvar_level": LEVEL,
+    "loop.max_seconds": AT_LEAST_0, "loop.eval_cvar_level": LEVEL, "loop.resolve_updates": AT_LEAST_0,
     "expert.episodes": AT_LEAST_1, "expert.seed": AT_LEAST_0,
     "ppo.num_envs": AT_LEAST_1, "ppo.rollout_steps": AT_LEAST_1, "ppo.epochs": AT_LEAST_1,
     "ppo.minibatches": AT_LEAST_1, "ppo.policy_hidden": AT_LEAST_1, "ppo.critic_hidden": AT_LEAST_1,
@@ -368,6 +371,16 @@ def validate(config: TrainConfig) -> TrainConfig:
         (config.loop.nominal_episodes >= 1, f"nominal_episodes {config.loop.nominal_episodes} must be at least 1"),
         (config.loop.eval_episodes >= 1, f"eval_episodes {config.loop.eval_episodes} must be at least 1"),
         (config.loop.max_seconds >= 0, f"max_seconds {config.loop.max_seconds} is negative"),
+        (
+            config.loop.resolve_updates == 0 or not tabular,
+            f"loop.resolve_updates={config.loop.resolve_updates} is for continuous tasks; a Gridworld run "
+            "always re-solves its returned constraint exactly (results.json protocols); use 0 there",
+        ),
+        (
+            config.loop.resolve_updates == 0 or config.method not in METHODS or METHOD_TABLE[config.method].learns_cost,
+            f"loop.resolve_updates={config.loop.resolve_updates} re-solves a learned constraint, and method "
+            f"{config.method!r} learns none; use 0",
+        ),
         (config.expert.episodes >= 1, f"expert episodes {config.expert.episodes} must be at least 1"),
         (
             config.constraint.learning_rate > 0,

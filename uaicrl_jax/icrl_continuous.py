@@ -45,6 +45,7 @@ class ContinuousProgram(AlgorithmOne):
     nominal_steps: int = 0  # steps for F_hat per iteration
     expert_trajectories: Trajectories | None = None  # the demonstrations, for F_e (set by `with_expert`)
     expert_budget: bool = False  # epsilon = the demonstrations' mean per-step learned cost (`with_budget`)
+    resolve_updates: int = 0  # the resolve protocol's fresh solver: its updates on the returned constraint
 
     def demonstrations_of(self, arrays: dict) -> Trajectories | None:
         """The demonstrations as (N, T) trajectories, which FTG's expert flow is fitted to (None without FTG)."""
@@ -161,6 +162,18 @@ class ContinuousProgram(AlgorithmOne):
     def final_solve(self, state: LoopState, params: DynamicParams) -> LoopState:
         """The policy of the last iteration is the one returned (no extra forward step)."""
         return state
+
+    def fresh_solve(self, constraint_params: Any, expert: ConstraintBatch, updates: int, key: jax.Array):
+        """The forward solver from a fresh start (`key`, its initial multiplier) after `updates`
+        updates against the learned cost of `constraint_params`, frozen, with the run's budget rule:
+        what the returned constraint alone makes of a policy (the resolve protocol)."""
+        init, update = self.solver
+        budget = self.expert_step_cost(constraint_params, expert) if self.budget_from_expert else None
+
+        def step(state, _):
+            return update(state, constraint_params, budget)[0], None
+
+        return jax.lax.scan(step, init(key), None, length=updates)[0]
 
     def evaluate(self, state: LoopState, key: jax.Array, episodes: int, temperature: jax.Array) -> dict:
         """(episodes,) per-episode metrics of the deterministic policy on fresh episodes with the TRUE

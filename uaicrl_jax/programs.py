@@ -118,6 +118,7 @@ def build_continuous(config: TrainConfig, env, method: methods.Method) -> Contin
         expert_steps=f.expert_steps,
         nominal_steps=f.nominal_steps,
         expert_budget=config.solver.budget_from == "expert",
+        resolve_updates=config.loop.resolve_updates,
     )
 
 

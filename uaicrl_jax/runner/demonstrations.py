@@ -13,7 +13,7 @@ import envs
 from uaicrl_jax import experts, metrics, ppo_lag
 from uaicrl_jax.config import TrainConfig
 from uaicrl_jax.rollout import Transition, rollout_episodes
-from uaicrl_jax.runner import driver
+from uaicrl_jax.runner import driver, lanes
 from uaicrl_jax.runner.train import (
     build_program,
     expert_batch_of,
@@ -27,15 +27,14 @@ FEASIBLE_OVERSAMPLE = 8  # --feasible-only rolls this many times the requested e
 
 
 def restore_run(run_dir: Path, config: TrainConfig):
-    """(env, program, the states the run returns, seeds first) of run directory `run_dir`, whose
-    config is `config` (`load_run_config`)."""
+    """(env, program, the states the run returns, seeds first) of run directory `run_dir` (a sweep
+    cell trained as lanes of a group included), whose config is `config` (`load_run_config`)."""
     env = make_env(config)
     arrays, _, _ = load_demonstrations(config, env)
     program = build_program(config, env, arrays)
-    progress = driver.resume_from(run_dir, init_states(program, list(config.seeds), expert_batch_of(env, arrays)))
-    if progress.done == 0:
-        raise driver.TrainingError(f"run {str(run_dir)!r} has no checkpoint to take a policy from")
-    return env, program, jax.vmap(program.returned)(progress.states)
+    like = init_states(program, list(config.seeds), expert_batch_of(env, arrays))
+    _, states = lanes.restore_trained(run_dir, like)
+    return env, program, jax.vmap(program.returned)(states)
 
 
 def best_seed_index(run_dir: Path) -> int:

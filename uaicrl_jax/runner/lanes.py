@@ -12,6 +12,7 @@ its own run directory as `uaicrl train` writes it.
 
     signature(config) -> str
     run_lanes(configs, group_dir, log) -> [results of each config]
+    restore_trained(run_dir, like, iteration) -> (iteration, the run's states)   (its own or its group's)
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import envs
 from uaicrl_jax import icrl, programs
 from uaicrl_jax.config import TrainConfig, to_dict
 from uaicrl_jax.runner import driver, evaluation, train
+from uaicrl_jax.runner.checkpoint import Checkpoints
 from uaicrl_jax.runner.logging import progress_line, write_json
 
 # The config fields that only feed a lane's numbers: its seeds, its demonstrations, the dynamic
@@ -172,6 +174,7 @@ def train_lanes(lanes: Lanes, folder: Path, log: Callable[[str], None]) -> list[
         lane_chunk(program_of), progress, (params, experts, data), loop.iterations, loop.iterations_per_call,
         folder, list(range(len(lanes.seeds))), progress_line, log, max_seconds=loop.max_seconds,
     )  # fmt: skip
+    log(evaluation.scoring_line(lanes.runs[0].config))
     outcomes = lane_outcomes(lanes, program_of, progress.states, params, experts, data)
     results = []
     for index, run in enumerate(lanes.runs):
@@ -197,6 +200,44 @@ def lane_outcomes(lanes: Lanes, program_of: Callable[[dict], icrl.AlgorithmOne],
 
     keys = evaluation.evaluation_keys(lanes.seeds)
     return jax.jit(jax.vmap(one_lane))(states, keys, params, experts, data)
+
+
+def restore_trained(run_dir: Path, like, iteration: int | None = None, warn: Callable[[str], None] = print):
+    """(iteration, states seeds first, in the structure of `like`) of a trained run directory's
+    checkpoint, the newest good one unless `iteration`: its own or, for a sweep cell trained as lanes
+    of a group (timing.json `lanes_of`), its lanes of the group's. TrainingError where there is none."""
+    run_dir = Path(run_dir)
+    folder, lanes = run_dir, None
+    timing = run_dir / "timing.json"
+    lanes_of = json.loads(timing.read_text()).get("lanes_of") if timing.is_file() else None
+    if lanes_of is not None:
+        folder = Path(lanes_of) if Path(lanes_of).is_dir() else run_dir.parent.parent / "groups" / Path(lanes_of).name
+        lanes = group_lanes_of(folder, run_dir)
+        total = len(json.loads((folder / "group.json").read_text())["seeds"])
+        like = jax.tree.map(lambda leaf: jnp.repeat(leaf[:1], total, axis=0), like)
+    if not (folder / "checkpoints").is_dir():
+        raise driver.TrainingError(f"run {str(run_dir)!r} has no checkpoint (looked in {str(folder)!r})")
+    checkpoints = Checkpoints(folder / "checkpoints")
+    try:
+        restored = checkpoints.restore_latest(like, warn) if iteration is None else (
+            iteration, checkpoints.restore(iteration, like, warn)
+        )  # fmt: skip
+    finally:
+        checkpoints.close()
+    if restored is None:
+        raise driver.TrainingError(f"no checkpoint in {str(folder / 'checkpoints')!r} can be restored")
+    return restored[0], restored[1] if lanes is None else lane_slice(restored[1], lanes)
+
+
+def group_lanes_of(group: Path, run_dir: Path) -> np.ndarray:
+    """The lanes of `run_dir` in the group folder `group`: its seeds' places among the group's runs'
+    seeds, in the group's order (group.json `runs`, each cell's config.json `seeds`)."""
+    names = [Path(run).name for run in json.loads((group / "group.json").read_text())["runs"]]
+    if run_dir.name not in names:
+        raise driver.TrainingError(f"run {str(run_dir)!r} is not one of the runs of group {str(group)!r}")
+    counts = [len(train.load_run_config(run_dir.parent / name).seeds) for name in names]
+    start = sum(counts[: names.index(run_dir.name)])
+    return np.arange(start, start + counts[names.index(run_dir.name)])
 
 
 def lane_slice(tree, lanes: np.ndarray):

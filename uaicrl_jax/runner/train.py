@@ -313,6 +313,7 @@ def finish(
     plots. Returns the results and the evaluated states."""
     config, env, out = loaded.config, loaded.env, Path(loaded.config.out)
     if outcomes is None:
+        log(evaluation.scoring_line(config))
         expert = expert_batch_of(env, loaded.expert_arrays)
         outcomes = evaluation.run_outcomes(program, progress.states, config, expert, envs.is_tabular(env))
     results = evaluation.results_of(outcomes, config, env, program) | {
@@ -350,9 +351,9 @@ def summary_table(results: dict, timing: dict, out: Path) -> str:
     lines = [
         f"\n{results['method']} on {results['env']}: {seeds} seeds x {results['eval_episodes']} evaluation episodes "
         f"after {results['iterations']} iterations",
-        f"{'metric':<18}{'mean':>10}{'std':>10}",
+        f"{'metric':<28}{'mean':>10}{'std':>10}",
     ]
-    lines += [f"{name:<18}{s['mean']:>10.3f}{s['std']:>10.3f}" for name, s in results["summary"].items()]
+    lines += [f"{name:<28}{s['mean']:>10.3f}{s['std']:>10.3f}" for name, s in results["summary"].items()]
     lines.append(
         f"compile {timing['compile_seconds']:.1f} s, run {timing['run_seconds']:.1f} s "
         f"({timing['env_steps_per_second']:,.0f} env steps/s); outputs in {out}"
