@@ -212,6 +212,8 @@ def restore_trained(run_dir: Path, like, iteration: int | None = None, warn: Cal
     lanes_of = json.loads(timing.read_text()).get("lanes_of") if timing.is_file() else None
     if lanes_of is not None:
         folder = Path(lanes_of) if Path(lanes_of).is_dir() else run_dir.parent.parent / "groups" / Path(lanes_of).name
+        if not (folder / "group.json").is_file():
+            raise driver.TrainingError(f"run {str(run_dir)!r} trained as lanes of group {str(folder)!r}, which is gone")
         lanes = group_lanes_of(folder, run_dir)
         total = len(json.loads((folder / "group.json").read_text())["seeds"])
         like = jax.tree.map(lambda leaf: jnp.repeat(leaf[:1], total, axis=0), like)
@@ -219,9 +221,10 @@ def restore_trained(run_dir: Path, like, iteration: int | None = None, warn: Cal
         raise driver.TrainingError(f"run {str(run_dir)!r} has no checkpoint (looked in {str(folder)!r})")
     checkpoints = Checkpoints(folder / "checkpoints")
     try:
-        restored = checkpoints.restore_latest(like, warn) if iteration is None else (
-            iteration, checkpoints.restore(iteration, like, warn)
-        )  # fmt: skip
+        if iteration is None:
+            restored = checkpoints.restore_latest(like, warn)
+        else:
+            restored = iteration, checkpoints.restore(iteration, like, warn)
     finally:
         checkpoints.close()
     if restored is None:
