@@ -69,12 +69,10 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
         from experiments import ledge_trace
 
         capsys.readouterr()
-        ledge_trace.main([str(out), "--resolve", "2"])
+        ledge_trace.main([str(out)])  # its --resolve is the fresh_solve checked above
         lines = capsys.readouterr().out.splitlines()
         costs = [float(v) for line in lines if line.startswith("learned cost") for v in line.split()[-15:]]
         assert len(costs) == 2 * 2 * 15 and all(0.0 <= c <= 1.0 for c in costs)  # 2 seeds x 2 motions x 15 points
-        resolved = [line for line in lines if line.startswith("seed ") and "violation rate" in line]
-        assert len(resolved) == 2 and all(0.0 <= float(line.split()[4].rstrip(",")) <= 1.0 for line in resolved)
 
 
 def assert_resolve_protocol_is_a_fresh_solve(out, results: dict) -> None:
