@@ -21,7 +21,7 @@ import jax.numpy as jnp
 
 from uaicrl_jax import ppo_lag
 from uaicrl_jax.rollout import rollout_episodes
-from uaicrl_jax.runner import lanes, train
+from uaicrl_jax.runner import lanes
 
 EVAL_EPISODES = 50
 XS = jnp.linspace(-3.0, 0.5, 15)  # positions at which the learned cost is printed
@@ -54,13 +54,9 @@ def main(argv: list[str] | None = None) -> None:
         "--resolve", type=int, default=0, metavar="UPDATES", help="train a fresh solver on each learned cost"
     )
     args = parser.parse_args(argv)
-    config = train.load_run_config(args.run)
-    env = train.make_env(config)
-    arrays, _, _ = train.load_demonstrations(config, env)
-    program = train.build_program(config, env, arrays)
-    expert = train.expert_batch_of(env, arrays)
-    like = train.init_states(program, list(config.seeds), expert)
-    iteration, states = lanes.restore_trained(args.run, like, args.iteration)
+    trained = lanes.restore_run(args.run, args.iteration)
+    config, env, program, expert, states = trained.config, trained.env, trained.program, trained.expert, trained.states
+    iteration = trained.iteration
     print(f"{config.method} on {config.env.name}, iteration {iteration}")
     for index, seed in enumerate(config.seeds):
         state = jax.tree.map(lambda leaf, i=index: leaf[i], states)

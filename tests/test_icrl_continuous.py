@@ -81,15 +81,11 @@ def assert_resolve_protocol_is_a_fresh_solve(out, results: dict) -> None:
     cost, on the keys of the run's own evaluation episodes."""
     import jax
 
-    from uaicrl_jax.runner import evaluation, train
-    from uaicrl_jax.runner.checkpoint import Checkpoints
+    from uaicrl_jax.runner import evaluation, lanes
 
     assert set(results["protocols"]) == {"own", "resolve"} and results["resolve_updates"] == 2
-    config = train.load_run_config(out)
-    env = train.make_env(config)
-    arrays, _, _ = train.load_demonstrations(config, env)
-    program, expert = train.build_program(config, env, arrays), train.expert_batch_of(env, arrays)
-    states = Checkpoints(out / "checkpoints").restore(2, train.init_states(program, [0, 1], expert))
+    trained = lanes.restore_run(out, 2)
+    program, expert, states = trained.program, trained.expert, trained.states
     for index, key in enumerate(evaluation.evaluation_keys([0, 1])):
         state = jax.tree.map(lambda leaf, i=index: leaf[i], states)
         solve_key = jax.random.fold_in(key, evaluation.RESOLVE_STREAM)
@@ -139,17 +135,14 @@ def assert_cell_restores_its_lanes(cell, alone) -> None:
     from its lanes of the group's, the states it trains to alone."""
     import jax
 
-    from uaicrl_jax.runner import lanes, train
+    from uaicrl_jax.runner import lanes
 
-    config = train.load_run_config(cell)
-    env = train.make_env(config)
-    arrays, _, _ = train.load_demonstrations(config, env)
-    program = train.build_program(config, env, arrays)
-    like = train.init_states(program, list(config.seeds), train.expert_batch_of(env, arrays))
     assert not (cell / "checkpoints").exists()
-    (done, grouped), (_, single) = lanes.restore_trained(cell, like), lanes.restore_trained(alone, like)
-    assert done == 2
-    for got, want in zip(jax.tree.leaves(grouped.constraint_params), jax.tree.leaves(single.constraint_params)):
+    grouped, single = lanes.restore_run(cell), lanes.restore_run(alone)
+    assert grouped.iteration == 2
+    for got, want in zip(
+        jax.tree.leaves(grouped.states.constraint_params), jax.tree.leaves(single.states.constraint_params)
+    ):
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
 
 

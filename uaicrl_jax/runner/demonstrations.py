@@ -11,30 +11,13 @@ import numpy as np
 
 import envs
 from uaicrl_jax import experts, metrics, ppo_lag
-from uaicrl_jax.config import TrainConfig
 from uaicrl_jax.rollout import Transition, rollout_episodes
 from uaicrl_jax.runner import driver, lanes
 from uaicrl_jax.runner.train import (
-    build_program,
-    expert_batch_of,
-    init_states,
-    load_demonstrations,
     load_run_config,
-    make_env,
 )
 
 FEASIBLE_OVERSAMPLE = 8  # --feasible-only rolls this many times the requested episodes to pick from
-
-
-def restore_run(run_dir: Path, config: TrainConfig):
-    """(env, program, the states the run returns, seeds first) of run directory `run_dir` (a sweep
-    cell trained as lanes of a group included), whose config is `config` (`load_run_config`)."""
-    env = make_env(config)
-    arrays, _, _ = load_demonstrations(config, env)
-    program = build_program(config, env, arrays)
-    like = init_states(program, list(config.seeds), expert_batch_of(env, arrays))
-    _, states = lanes.restore_trained(run_dir, like)
-    return env, program, jax.vmap(program.returned)(states)
 
 
 def best_seed_index(run_dir: Path) -> int:
@@ -56,9 +39,10 @@ def expert_from_run(run_dir: Path, episodes: int, seed: int, feasible_only: bool
         raise driver.TrainingError(
             f"run {str(run_dir)!r} is on the tabular {config.env.name!r}; --policy takes a continuous run"
         )
-    env, program, states = restore_run(Path(run_dir), config)
+    trained = lanes.restore_run(Path(run_dir))
+    env, program = trained.env, trained.program
     index = best_seed_index(run_dir)
-    state = jax.tree.map(lambda x: x[index], states)
+    state = jax.tree.map(lambda x: x[index], jax.vmap(program.returned)(trained.states))
     act = ppo_lag.act_deterministic(env, program.ppo, state.solver)
     sampled = episodes * FEASIBLE_OVERSAMPLE if feasible_only else episodes
     traj = jax.jit(lambda key: rollout_episodes(env, act, key, sampled, env.horizon))(jax.random.PRNGKey(seed))

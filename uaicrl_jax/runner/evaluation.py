@@ -160,6 +160,6 @@ def results_of(outcomes: dict, config: TrainConfig, env, program: icrl.Algorithm
         "summary": {name: seed_summary([row[name] for row in per_seed]) for name in names},
     }
     if not tabular:
-        protocols = {"protocols": CONTINUOUS_PROTOCOLS, "resolve_updates": config.loop.resolve_updates}
-        return results | {"eval_cvar_level": level} | (protocols if resolve_episodes is not None else {})
+        resolve = {"protocols": CONTINUOUS_PROTOCOLS, "resolve_updates": config.loop.resolve_updates}
+        return results | {"eval_cvar_level": level} | (resolve if resolve_episodes is not None else {})
     return results | {"optimal_feasible_reward": float(np.asarray(outcomes["optimum"])[0]), "protocols": PROTOCOLS}

@@ -12,7 +12,8 @@ its own run directory as `uaicrl train` writes it.
 
     signature(config) -> str
     run_lanes(configs, group_dir, log) -> [results of each config]
-    restore_trained(run_dir, like, iteration) -> (iteration, the run's states)   (its own or its group's)
+    restore_run(run_dir, iteration) -> TrainedRun   (its checkpoint's states: its own or its group's)
+    restore_trained(run_dir, like, iteration) -> (iteration, the run's states)
 """
 
 from __future__ import annotations
@@ -202,6 +203,31 @@ def lane_outcomes(lanes: Lanes, program_of: Callable[[dict], icrl.AlgorithmOne],
     return jax.jit(jax.vmap(one_lane))(states, keys, params, experts, data)
 
 
+@dataclasses.dataclass(frozen=True)
+class TrainedRun:
+    """A trained run directory rebuilt: its config, env, program, demonstrations (as a constraint
+    batch) and the states of a checkpoint (seeds first) at `iteration`."""
+
+    config: TrainConfig
+    env: object
+    program: icrl.AlgorithmOne
+    expert: object
+    iteration: int
+    states: object
+
+
+def restore_run(run_dir: Path, iteration: int | None = None, warn: Callable[[str], None] = print) -> TrainedRun:
+    """`TrainedRun` of `run_dir` from its checkpoint (`restore_trained`), the newest good one unless
+    `iteration`."""
+    config = train.load_run_config(Path(run_dir))
+    env = train.make_env(config)
+    arrays, _, _ = train.load_demonstrations(config, env)
+    program, expert = train.build_program(config, env, arrays), train.expert_batch_of(env, arrays)
+    like = train.init_states(program, list(config.seeds), expert)
+    done, states = restore_trained(run_dir, like, iteration, warn)
+    return TrainedRun(config, env, program, expert, done, states)
+
+
 def restore_trained(run_dir: Path, like, iteration: int | None = None, warn: Callable[[str], None] = print):
     """(iteration, states seeds first, in the structure of `like`) of a trained run directory's
     checkpoint, the newest good one unless `iteration`: its own or, for a sweep cell trained as lanes
@@ -214,9 +240,9 @@ def restore_trained(run_dir: Path, like, iteration: int | None = None, warn: Cal
         folder = Path(lanes_of) if Path(lanes_of).is_dir() else run_dir.parent.parent / "groups" / Path(lanes_of).name
         if not (folder / "group.json").is_file():
             raise driver.TrainingError(f"run {str(run_dir)!r} trained as lanes of group {str(folder)!r}, which is gone")
-        lanes = group_lanes_of(folder, run_dir)
-        total = len(json.loads((folder / "group.json").read_text())["seeds"])
-        like = jax.tree.map(lambda leaf: jnp.repeat(leaf[:1], total, axis=0), like)
+        record = json.loads((folder / "group.json").read_text())
+        lanes = group_lanes_of(record, folder, run_dir)
+        like = jax.tree.map(lambda leaf: jnp.repeat(leaf[:1], len(record["seeds"]), axis=0), like)
     if not (folder / "checkpoints").is_dir():
         raise driver.TrainingError(f"run {str(run_dir)!r} has no checkpoint (looked in {str(folder)!r})")
     checkpoints = Checkpoints(folder / "checkpoints")
@@ -232,15 +258,15 @@ def restore_trained(run_dir: Path, like, iteration: int | None = None, warn: Cal
     return restored[0], restored[1] if lanes is None else lane_slice(restored[1], lanes)
 
 
-def group_lanes_of(group: Path, run_dir: Path) -> np.ndarray:
-    """The lanes of `run_dir` in the group folder `group`: its seeds' places among the group's runs'
-    seeds, in the group's order (group.json `runs`, each cell's config.json `seeds`)."""
-    names = [Path(run).name for run in json.loads((group / "group.json").read_text())["runs"]]
+def group_lanes_of(record: dict, group: Path, run_dir: Path) -> np.ndarray:
+    """The lanes of `run_dir` in the group folder `group` (its group.json `record`): its seeds'
+    places among the group's runs' seeds, in the group's order (each cell's config.json `seeds`)."""
+    names = [Path(run).name for run in record["runs"]]
     if run_dir.name not in names:
         raise driver.TrainingError(f"run {str(run_dir)!r} is not one of the runs of group {str(group)!r}")
     counts = [len(train.load_run_config(run_dir.parent / name).seeds) for name in names]
-    start = sum(counts[: names.index(run_dir.name)])
-    return np.arange(start, start + counts[names.index(run_dir.name)])
+    mine = names.index(run_dir.name)
+    return np.arange(sum(counts[:mine]), sum(counts[: mine + 1]))
 
 
 def lane_slice(tree, lanes: np.ndarray):
