@@ -69,12 +69,16 @@ def test_a_value_outside_a_fields_range_or_not_finite_is_refused_naming_the_fiel
 
 
 def test_a_config_recorded_before_a_field_existed_loads_with_the_value_it_ran_with():
-    """DLPO's critic torso became an option (default mlp) after runs had been recorded with the
-    LayerNorm torso: their config.json, without the field, reruns and resumes as they ran."""
+    """DLPO's critic torso, the gradient clip and the policy's mean became options (defaults mlp,
+    per_network, tanh) after runs had been recorded with the authors' LayerNorm torso, joint clip and
+    free mean: their config.json, without the fields, reruns and resumes as they ran."""
     recorded = dataclasses.asdict(preset("dlpo", "blocked-halfcheetah"))
-    assert from_dict(TrainConfig, recorded).ppo.quantile_torso == "mlp"  # a current file keeps its value
-    del recorded["ppo"]["quantile_torso"]
-    assert from_dict(TrainConfig, recorded).ppo.quantile_torso == "layernorm"
+    current = from_dict(TrainConfig, recorded).ppo  # a current file keeps its values
+    assert (current.quantile_torso, current.gradient_clip, current.policy_mean) == ("mlp", "per_network", "tanh")
+    for field in ("quantile_torso", "gradient_clip", "policy_mean"):
+        del recorded["ppo"][field]
+    old = from_dict(TrainConfig, recorded).ppo
+    assert (old.quantile_torso, old.gradient_clip, old.policy_mean) == ("layernorm", "joint", "free")
 
 
 def test_a_logit_penalty_is_refused_for_a_model_that_would_ignore_it():

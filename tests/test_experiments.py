@@ -20,7 +20,7 @@ EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
         ("noise_sweep", 120, 24),
         ("table_d1", 105, 35),
         ("fig5", 3, 3),
-        ("fig5_cpu", 5, 5),
+        ("fig5_cpu", 8, 8),
         ("ledge_icrl", 5, 5),
         ("ledge_logits", 6, 6),
         ("ledge_logits_noise", 8, 4),
@@ -30,6 +30,7 @@ EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
         ("ledge_uaicrl_noise", 6, 4),
         ("ledge_uaicrl_parts", 2, 2),
         ("ledge_resolve", 3, 3),
+        ("ledge_forward_fix", 18, 6),
     ],
 )
 def test_each_paper_spec_plans_its_cells_as_few_programs(spec, cells, programs, tmp_path):

@@ -13,7 +13,7 @@ import pytest
 from uaicrl_jax import lagrangian, risk, running_stats
 from uaicrl_jax.gae import gae
 from uaicrl_jax.networks import GaussianPolicy, gaussian_entropy, gaussian_log_prob
-from uaicrl_jax.ppo_lag import PPOConfig
+from uaicrl_jax.ppo_lag import Params, PPOConfig, gradient_clip_of
 from uaicrl_jax.quantile_critic import (
     PlainQuantiles,
     SplineQuantiles,
@@ -193,3 +193,33 @@ def test_gaussian_policy_log_prob_and_entropy_match_the_closed_forms():
     samples = 0.1 + jnp.exp(log_std) * jax.random.normal(jax.random.key(1), (200_000, 3))
     monte_carlo_entropy = -float(jnp.mean(gaussian_log_prob(jnp.full(3, 0.1), log_std, samples)))
     assert float(gaussian_entropy(log_std)) == pytest.approx(monte_carlo_entropy, rel=1e-2)
+
+
+def test_a_tanh_mean_lies_inside_the_action_box_whatever_the_head_says():
+    """mean = low + (high - low) (1 + tanh(head)) / 2: the box's centre at head 0, inside it always."""
+    policy = GaussianPolicy((8,), 2, ((-2.0, 0.0), (1.0, 4.0)))
+    params = policy.init(jax.random.key(0), jnp.zeros((1, 3)))
+    head = params["params"]["Dense_1"]
+    for bias, expected in ((0.0, [-0.5, 2.0]), (50.0, [1.0, 4.0]), (-50.0, [-2.0, 0.0])):
+        pushed = {"params": params["params"] | {"Dense_1": head | {"kernel": jnp.zeros_like(head["kernel"]),
+                                                                   "bias": jnp.full(2, bias)}}}  # fmt: skip
+        mean, _ = policy.apply(pushed, jnp.ones((4, 3)))
+        np.testing.assert_allclose(mean, jnp.broadcast_to(jnp.asarray(expected), (4, 2)), atol=1e-6)
+
+
+@pytest.mark.parametrize("gradient_clip", ["joint", "per_network"])
+def test_per_network_clipping_keeps_a_small_policy_gradient_whole_beside_a_large_critic_gradient(gradient_clip):
+    """`joint` scales every network's gradient by max_norm / (the norm of all of them); `per_network`
+    scales each by max_norm / its own norm, so a critic's gradient of norm 400 leaves the policy's
+    gradient of norm 0.3 untouched (joint: 0.3 * 0.5 / 400); a norm under max_norm is left as it is."""
+    config = PPOConfig(max_grad_norm=0.5, gradient_clip=gradient_clip)
+    grads = Params(policy=jnp.array([0.3, 0.0]), reward_critic=jnp.array([0.0, 400.0]), cost_critic=jnp.array([0.4]))
+    clip = gradient_clip_of(config)
+    clipped, _ = clip.update(grads, clip.init(grads), grads)
+    total = float(optax.tree.norm(grads))
+    expected = {
+        "joint": [g * 0.5 / total for g in grads],
+        "per_network": [grads.policy, grads.reward_critic * 0.5 / 400.0, grads.cost_critic],  # 0.4 < 0.5
+    }[gradient_clip]
+    for part, want in zip(clipped, expected):
+        np.testing.assert_allclose(part, want, rtol=1e-5)

@@ -132,6 +132,11 @@ def test_the_expert_seed_is_the_one_with_fewest_violations_then_most_feasible_re
         (["--env", "blocked-ant", "--set", "env.time_limit=0"], "env.time_limit=0 must be a positive number of steps"),
         (["--env", "point-wall", "--method", "dlpo", "--risk", "cvar", "--risk-level", "0"], "risk level 0.0"),
         (["--env", "point-wall", "--set", "ppo.minibatches=3"], "is not divisible by minibatches=3"),
+        (["--env", "point-wall", "--set", "ppo.policy_mean=beta"], "policy_mean 'beta' is not one of free, tanh"),
+        (
+            ["--env", "point-wall", "--set", "ppo.gradient_clip=none"],
+            "gradient_clip 'none' is not one of joint, per_network",
+        ),
         (["--env", "gridworld", "--physics", "fast"], "--physics and --noise-mode are for the MuJoCo tasks"),
         (["--env", "point-wall", "--method", "pi-lag", "--expert", "e.npz"], "--expert is for a method that learns"),
     ],

@@ -14,6 +14,7 @@ import pytest
 
 import envs
 from envs.point_ledge import PointLedge
+from experiments.forward_recovery import recovery
 from uaicrl_jax.ppo_lag import PPOConfig, act_deterministic, make_program
 from uaicrl_jax.rollout import rollout_episodes
 
@@ -66,13 +67,13 @@ def test_lagrangian_solvers_respect_the_wall_that_unconstrained_ppo_hits(unconst
     assert min(ppo_violation) > 0.8 and min(ppo_returns) > 40.0  # left along the drift, through the wall
     violation, returns, metrics = train_and_evaluate(SOLVERS[name])
     assert max(violation) < 0.1, violation
-    # most of the constrained optimum (~36), not standing still, on most seeds: with exact importance
-    # ratios one of PPO-Lag's three seeds ran to the wall and stopped there (return 2.6, at
+    # most of the constrained optimum (~36), not standing still, on most seeds: one of PPO-Lag's three
+    # seeds runs to the wall and stops there (return 2.0; 2.6 with the authors' forward step, at
     # multiplier_lr 0.25, 0.5 and with return scaling alike: its multiplier, which the budget 0 never
     # lets fall, swamps the small reward advantage once the policy stays clear of the wall). DLPO
     # with the authors' LayerNorm critic returned 31-33 on every seed; with the default MLP torso,
-    # whose values grade how far a state lies towards the wall, it returns 16.5, 31.3 and 20.1 here
-    # (22.8-32.8 on six other seeds): the same multiplier effect as PPO-Lag's.
+    # whose values grade how far a state lies towards the wall, it returns 13.3, 32.8 and 32.8 here
+    # (16.5, 31.3, 20.1 with the authors' forward step): the same multiplier effect as PPO-Lag's.
     assert sorted(returns)[len(returns) // 2] > 20.0, returns
     assert bool(jnp.all(metrics["solver/multiplier"][:, -1] > 0.5))  # the multiplier rose while violating
 
@@ -157,3 +158,22 @@ def test_the_first_minibatch_step_sees_importance_ratios_of_one(cost_critic):
         state, metrics = jax.jit(update)(state)
         assert float(metrics["solver/ratio_deviation"]) < 1e-5, float(metrics["solver/ratio_deviation"])
         assert float(metrics["solver/clip_fraction"]) == 0.0
+
+
+@pytest.mark.parametrize("forward", ["authors", "per-network clip, tanh mean"])
+def test_a_policy_that_ran_over_the_ledge_comes_back_once_the_cost_is_priced(forward):
+    """100 updates on the reward alone run PPO over point-ledge's edge; then 300 more price the true
+    cost at a fixed multiplier of 50. With the authors' optimiser the policy never comes back: its
+    reward critic's gradient, growing with the distance run (norm ~2e5), dominates the one global norm
+    all three networks are clipped by, the policy's share falls under Adam's epsilon and the policy
+    stops moving (approximate KL ~5e-8 per update), while its free mean lies past the action box,
+    where every sample clips to -1. Clipping each network's gradient on its own and keeping the mean
+    in the box (`tanh`), it comes back clear of the edge on every seed. (The per-network clip alone
+    brought back 2 of the 4 seeds, the tanh mean alone none: `python -m experiments.forward_recovery`.)"""
+    clip, mean = {"authors": ("joint", "free"), "per-network clip, tanh mean": ("per_network", "tanh")}[forward]
+    violation, metrics = recovery(clip, mean, multiplier=50.0)
+    if forward == "authors":
+        assert min(violation) > 0.9, violation
+        assert float(jnp.max(metrics["come_back"]["solver/approx_kl"][:, -100:])) < 1e-4  # the policy stopped
+    else:
+        assert max(violation) < 0.1, violation

@@ -17,7 +17,7 @@ from typing import Any
 import envs
 from uaicrl_jax import constraints
 from uaicrl_jax.methods import METHODS as METHOD_TABLE
-from uaicrl_jax.ppo_lag import COST_CRITICS, PPOConfig
+from uaicrl_jax.ppo_lag import COST_CRITICS, GRADIENT_CLIPS, POLICY_MEANS, PPOConfig
 from uaicrl_jax.quantile_critic import TORSOS
 from uaicrl_jax.risk import check_risk
 
@@ -258,6 +258,10 @@ def ppo_checks(ppo: PPOConfig) -> list[tuple[bool, str]]:
     return [
         (ppo.cost_critic in COST_CRITICS, f"cost_critic {ppo.cost_critic!r} is not one of {', '.join(COST_CRITICS)}"),
         (ppo.quantile_torso in TORSOS, f"quantile_torso {ppo.quantile_torso!r} is not one of {', '.join(TORSOS)}"),
+        (ppo.gradient_clip in GRADIENT_CLIPS,
+         f"gradient_clip {ppo.gradient_clip!r} is not one of {', '.join(GRADIENT_CLIPS)}"),
+        (ppo.policy_mean in POLICY_MEANS,
+         f"policy_mean {ppo.policy_mean!r} is not one of {', '.join(POLICY_MEANS)}"),
         (ppo.multiplier_rule in ("ascent", "pid"), f"multiplier_rule {ppo.multiplier_rule!r} is not ascent or pid"),
         (ppo.minibatches < 1 or (ppo.num_envs * ppo.rollout_steps) % ppo.minibatches == 0,
          f"num_envs x rollout_steps = {ppo.num_envs * ppo.rollout_steps} is not divisible by "
@@ -443,7 +447,9 @@ def _coerce(value: Any, annotation: Any, where: str) -> Any:
 
 # Fields added after runs were recorded whose new default differs from what those runs used: a
 # config.json without the field ran with this value, so a rerun or resume of it builds the same program.
-RECORDED_BEFORE: dict[type, dict[str, Any]] = {PPOConfig: {"quantile_torso": "layernorm"}}
+RECORDED_BEFORE: dict[type, dict[str, Any]] = {
+    PPOConfig: {"quantile_torso": "layernorm", "gradient_clip": "joint", "policy_mean": "free"}
+}
 
 
 def from_dict(cls: type, data: dict, where: str = "config") -> Any:

@@ -46,10 +46,13 @@ class GaussianPolicy(nn.Module):
 
     As the authors' PPO-Lag (SB3): ReLU hidden layers with orthogonal sqrt(2) init, the mean head
     at gain 0.01, log_std initialised to 0. Sampled actions are left unsquashed; the environment
-    clips them to its bounds (so the log-probability is that of the unclipped sample)."""
+    clips them to its bounds (so the log-probability is that of the unclipped sample). With
+    `mean_box = (low, high)` the mean is low + (high - low) (1 + tanh(head)) / 2, inside the action
+    box, so that some samples always land inside it; without it (the authors') the mean is the head."""
 
     hidden: Sequence[int]
     action_size: int
+    mean_box: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -57,6 +60,9 @@ class GaussianPolicy(nn.Module):
         for width in self.hidden:
             x = nn.relu(nn.Dense(width, kernel_init=nn.initializers.orthogonal(2**0.5))(x))
         mean = nn.Dense(self.action_size, kernel_init=nn.initializers.orthogonal(0.01))(x)
+        if self.mean_box is not None:
+            low, high = (jnp.asarray(bound, mean.dtype) for bound in self.mean_box)
+            mean = low + (high - low) * 0.5 * (1.0 + jnp.tanh(mean))
         log_std = self.param("log_std", nn.initializers.zeros, (self.action_size,))
         return mean, log_std
 

@@ -37,6 +37,8 @@ from uaicrl_jax.quantile_critic import PlainQuantiles, SplineQuantiles, bellman_
 from uaicrl_jax.risk import risk
 
 COST_CRITICS = ("scalar", "spline", "plain")
+GRADIENT_CLIPS = ("joint", "per_network")  # one global norm over the three networks (authors') | one each
+POLICY_MEANS = ("free", "tanh")  # the Gaussian's mean: the head itself (authors') | squashed into the action box
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +48,7 @@ class PPOConfig:
     epochs: int = 10
     minibatches: int = 4
     policy_hidden: tuple[int, ...] = (64, 64)  # authors' PPO-Lag
+    policy_mean: str = "tanh"  # one of POLICY_MEANS (the authors': free)
     critic_hidden: tuple[int, ...] = (64, 64)
     cost_critic_hidden: tuple[int, ...] = (256, 256)
     cost_critic: str = "scalar"  # scalar (PPO-Lag) | spline | plain (DLPO)
@@ -63,6 +66,7 @@ class PPOConfig:
     entropy_coef: float = 0.0
     value_coef: float = 0.5
     max_grad_norm: float = 0.5
+    gradient_clip: str = "per_network"  # one of GRADIENT_CLIPS (the authors': joint)
     target_kl: float = 0.02  # epochs stop once an epoch's mean approximate KL exceeds 1.5x this
     budget: float = 0.0  # per-step cost budget epsilon (authors: 0)
     multiplier_rule: str = "ascent"  # ascent | pid
@@ -139,13 +143,31 @@ def cost_critic_module(config: PPOConfig):
     raise ValueError(f"cost_critic={config.cost_critic!r} is not one of {', '.join(COST_CRITICS)}")
 
 
+def policy_module(env, config: PPOConfig) -> GaussianPolicy:
+    """The Gaussian policy of `config` for `env`'s actions; `policy_mean=tanh` keeps its mean in the box."""
+    box = None
+    if config.policy_mean == "tanh":
+        box = (tuple(float(v) for v in env.action_low), tuple(float(v) for v in env.action_high))
+    return GaussianPolicy(config.policy_hidden, env.action_size, box)
+
+
+def gradient_clip_of(config: PPOConfig) -> optax.GradientTransformation:
+    """Clip the gradient's global norm to `max_grad_norm`: of all three networks together (`joint`,
+    the authors') or of each of `Params`' networks on its own (`per_network`), so that a critic's
+    large gradient does not scale the policy's down."""
+    clip = optax.clip_by_global_norm(config.max_grad_norm)
+    if config.gradient_clip == "per_network":
+        return optax.multi_transform({name: clip for name in Params._fields}, Params(*Params._fields))
+    return clip
+
+
 def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
     """(init(key) -> TrainState, update(TrainState, cost_params=None) -> (TrainState, metrics)) for `env`."""
-    policy = GaussianPolicy(config.policy_hidden, env.action_size)
+    policy = policy_module(env, config)
     reward_critic = MLP(config.critic_hidden, 1)
     cost_critic = cost_critic_module(config)
     distributional = config.cost_critic != "scalar"
-    optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.learning_rate, eps=1e-5))
+    optimizer = optax.chain(gradient_clip_of(config), optax.adam(config.learning_rate, eps=1e-5))
     batch_size = config.num_envs * config.rollout_steps
     if batch_size % config.minibatches:
         raise ValueError(
@@ -325,7 +347,7 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
 
 def act_stochastic(env, config: PPOConfig, state: TrainState):
     """An action function (key, env state) -> a sample of the policy, for nominal rollouts."""
-    policy = GaussianPolicy(config.policy_hidden, env.action_size)
+    policy = policy_module(env, config)
 
     def act(key, env_state):
         mean, log_std = policy.apply(state.params.policy, running_stats.normalize(state.obs_stats, env_state.obs))
@@ -336,7 +358,7 @@ def act_stochastic(env, config: PPOConfig, state: TrainState):
 
 def act_deterministic(env, config: PPOConfig, state: TrainState):
     """An action function (key, env state) -> the policy mean, for evaluation rollouts."""
-    policy = GaussianPolicy(config.policy_hidden, env.action_size)
+    policy = policy_module(env, config)
 
     def act(key, env_state):
         del key
