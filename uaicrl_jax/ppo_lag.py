@@ -5,7 +5,8 @@ auto-reset, normalise the observations with the statistics the policy acted with
 rollout into them for the next one; with `normalize_returns`, scale reward and cost by the running
 std of their discounted returns, as the authors' VecNormalize), compute truncation-aware
 GAE of the reward and of the cost, run `epochs` x `minibatches` clipped-surrogate steps on
-A_r - nu A_c (standardised per minibatch), then move the multiplier nu on the rollout's mean
+A_r - nu A_c (standardised per minibatch; each network's gradient norm clipped on its own, or all
+three together as the authors, `gradient_clip`), then move the multiplier nu on the rollout's mean
 per-step raw cost against the budget. The metrics also report the last finished training episode
 of every env (return, feasible return, true-cost violation): the paper's training curves at no
 extra rollout; `solver/ratio_deviation` (the largest |ratio - 1|) and `solver/clip_fraction` show
