@@ -55,11 +55,13 @@ def test_four_devices_give_the_one_device_numbers(loop, tmp_path):
     assert [r.keys() for r in one["metrics"]] == [r.keys() for r in four["metrics"]]
     # float32 rounding of a differently partitioned program: up to 3e-6 on the Gridworld's selection
     # score (the mean probability of the demonstrations' actions, 0.1 here); a seed on the wrong device
-    # or a wrong key would move every metric by orders of magnitude more
+    # or a wrong key would move every metric by orders of magnitude more. A gradient norm, a sum of
+    # squares over every parameter of a network, rounds the most: 1.7e-5 relative on PPO-Lag's cost
+    # critic's (jax 0.10.2, the per-network clip).
     for row_one, row_four in zip(one["metrics"], four["metrics"], strict=True):
-        np.testing.assert_allclose(
-            [float(v) for v in row_one.values()], [float(v) for v in row_four.values()], rtol=1e-5, atol=1e-5
-        )
+        for name, value in row_one.items():
+            rtol = 1e-4 if name.startswith("solver/grad_norm_") else 1e-5
+            np.testing.assert_allclose(float(value), float(row_four[name]), rtol=rtol, atol=1e-5, err_msg=name)
     # The exact expectations of the method's own soft policy (own_exact_*, a sum over the 50-step
     # horizon of products of its probabilities) amplify that rounding: 1.3e-4 relative measured on the
     # Gridworld (jax 0.10.2, numpy 2.4.6); a wrong seed would still move them by far more.
