@@ -14,13 +14,12 @@ import pytest
 
 import envs
 from envs.point_ledge import PointLedge
-from experiments.forward_recovery import recovery
+from experiments.forward_recovery import LEDGE_SOLVER, recovery
 from uaicrl_jax.ppo_lag import PPOConfig, act_deterministic, make_program
 from uaicrl_jax.rollout import rollout_episodes
 
-SMALL = PPOConfig(
-    num_envs=16, rollout_steps=64, epochs=4, minibatches=4, policy_hidden=(32, 32), critic_hidden=(32, 32),
-    cost_critic_hidden=(32, 32), num_quantiles=16, learning_rate=1e-3, multiplier_init=0.5, multiplier_lr=0.5,
+SMALL = dataclasses.replace(
+    LEDGE_SOLVER, multiplier_init=0.5, multiplier_lr=0.5,
     normalize_returns=False,  # O(1) rewards; the return scaling is tested on its own below
 )  # fmt: skip
 # multiplier_lr: with the budget 0 the multiplier never falls, and at 1.0 it reached 8-18 within the
