@@ -1,15 +1,15 @@
 """Whether a forward step whose policy has run over point-ledge's edge comes back once the cost is
 priced: PPO trains `--run-over` updates on the reward alone (every seed runs over the edge), then
 `--come-back` more with the true cost at a fixed multiplier, and each seed's deterministic policy is
-evaluated on 50 episodes. One row per forward step (`ppo.gradient_clip` x `ppo.policy_mean`) and
-multiplier: the violation rate of every seed, the reward critic's and the policy's gradient norms
-at the last update on the reward alone and the largest approximate KL of the last 100 updates
-(means over the seeds).
+evaluated on 50 episodes. One row per forward step (`ppo.gradient_clip` x `ppo.policy_mean`, each
+without the head penalty, and the defaults with it: `ppo.head_penalty` = HEAD_PENALTY) and multiplier: the
+violation rate of every seed, the reward critic's and the policy's gradient norms and the largest
+|mean head| (before the squash) at the last update on the reward alone, and the largest approximate
+KL of the last 100 updates (means over the seeds).
 
     python -m experiments.forward_recovery [--multipliers 5 50] [--seeds 4]
 
-The solver is the small one of the point-ledge specs (experiments/ledge_logits.toml).
-"""
+The solver is the small one of the point-ledge specs (experiments/ledge_logits.toml)."""
 
 from __future__ import annotations
 
@@ -28,19 +28,27 @@ LEDGE_SOLVER = PPOConfig(
     num_envs=16, rollout_steps=64, epochs=4, minibatches=4, policy_hidden=(32, 32), critic_hidden=(32, 32),
     cost_critic_hidden=(32, 32), num_quantiles=16, learning_rate=1e-3,
 )  # fmt: skip
+HEAD_PENALTY = 0.01  # `ppo.head_penalty` of experiments/ledge_head_penalty.toml
 EVAL_EPISODES = 50
-GRAD_NORMS = ("grad_norm_reward_critic", "grad_norm_policy")
+RUN_OVER_METRICS = ("grad_norm_reward_critic", "grad_norm_policy", "head_abs_max")
 
 
 def recovery(
-    gradient_clip: str, policy_mean: str, multiplier: float, seeds: int = 4, run_over: int = 100, come_back: int = 300
+    gradient_clip: str,
+    policy_mean: str,
+    multiplier: float,
+    head_penalty: float = 0.0,
+    seeds: int = 4,
+    run_over: int = 100,
+    come_back: int = 300,
 ) -> tuple[list[float], dict]:
     """(each seed's violation rate after coming back, {"run_over" | "come_back": that phase's update
     metrics, each (seeds, updates)})."""
     env = PointLedge()
     reward_only = dataclasses.replace(
-        LEDGE_SOLVER, gradient_clip=gradient_clip, policy_mean=policy_mean, multiplier_init=0.0, multiplier_lr=0.0
-    )
+        LEDGE_SOLVER, gradient_clip=gradient_clip, policy_mean=policy_mean, head_penalty=head_penalty,
+        multiplier_init=0.0, multiplier_lr=0.0,
+    )  # fmt: skip
     priced = dataclasses.replace(reward_only, multiplier_init=multiplier)
     init, run_over_update = make_program(env, reward_only)
     _, priced_update = make_program(env, priced)
@@ -66,15 +74,17 @@ def main() -> None:
     parser.add_argument("--multipliers", type=float, nargs="+", default=[5.0, 50.0])
     parser.add_argument("--seeds", type=int, default=4)
     args = parser.parse_args()
-    print("gradient_clip policy_mean multiplier | violation per seed | grad norm: reward critic, policy | max KL")
-    for clip, mean, multiplier in itertools.product(GRADIENT_CLIPS, POLICY_MEANS, args.multipliers):
-        violation, metrics = recovery(clip, mean, multiplier, args.seeds)
-        last = {name: float(jnp.mean(metrics["run_over"][f"solver/{name}"][:, -1])) for name in GRAD_NORMS}
+    steps = [(clip, mean, 0.0) for clip, mean in itertools.product(GRADIENT_CLIPS, POLICY_MEANS)]
+    steps.append(("per_network", "tanh", HEAD_PENALTY))
+    print("clip mean head_penalty multiplier | violation per seed | grad norm: reward critic, policy | |head| | max KL")
+    for (clip, mean, penalty), multiplier in itertools.product(steps, args.multipliers):
+        violation, metrics = recovery(clip, mean, multiplier, penalty, args.seeds)
+        last = {name: float(jnp.mean(metrics["run_over"][f"solver/{name}"][:, -1])) for name in RUN_OVER_METRICS}
         kl = float(jnp.mean(jnp.max(metrics["come_back"]["solver/approx_kl"][:, -100:], axis=1)))
-        print(
-            f"{clip:<13} {mean:<11} {multiplier:<10g} | {' '.join(f'{v:.2f}' for v in violation)} | "
-            f"{last['grad_norm_reward_critic']:.3g}, {last['grad_norm_policy']:.3g} | {kl:.2g}"
-        )
+        norms = f"{last['grad_norm_reward_critic']:.3g}, {last['grad_norm_policy']:.3g}"
+        seeds = " ".join(f"{v:.2f}" for v in violation)
+        head = f"{last['head_abs_max']:.1f}"
+        print(f"{clip:<11} {mean:<4} {penalty:<5g} {multiplier:<4g} | {seeds} | {norms} | {head} | {kl:.2g}")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """What a point-task run learned, per seed, from its last checkpoint: the learned cost along x
 (standing still and running left at full speed) and the path of the returned (deterministic) policy,
-with its mean action and the learned cost it pays at every fifth step. With `--resolve UPDATES`, a
+with its mean action, the mean's head before the squash and the learned cost it pays at every fifth
+step, and the policy's std. With `--resolve UPDATES`, a
 fresh forward solver (the run's, from its initial multiplier) trains for UPDATES updates against each
 seed's learned cost, frozen, and is evaluated on the true constraint: whether the learned cost,
 solved from scratch, keeps a policy feasible.
@@ -19,7 +20,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-from uaicrl_jax import ppo_lag
+from uaicrl_jax import ppo_lag, running_stats
 from uaicrl_jax.rollout import rollout_episodes
 from uaicrl_jax.runner import lanes
 
@@ -60,7 +61,9 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{config.method} on {config.env.name}, iteration {iteration}")
     for index, seed in enumerate(config.seeds):
         state = jax.tree.map(lambda leaf, i=index: leaf[i], states)
-        print(f"\nseed {seed}: multiplier {float(state.solver.multiplier):.1f}")
+        policy = ppo_lag.policy_module(env, program.ppo)
+        std = jnp.exp(state.solver.params.policy["params"]["log_std"])
+        print(f"\nseed {seed}: multiplier {float(state.solver.multiplier):.1f}, policy std {float(std[0]):.3f}")
         print(row("x", XS))
         for label, (velocity, action) in MOTIONS.items():
             obs = jnp.stack([XS, jnp.full_like(XS, velocity)], -1)
@@ -71,6 +74,9 @@ def main(argv: list[str] | None = None) -> None:
         features = env.constraint_inputs(path.obs, path.action, path.next_obs)
         print(row("path: x every 5 steps", path.next_obs[::5, 0]))
         print(row("path: mean action", path.action[::5, 0]))
+        observed = running_stats.normalize(state.solver.obs_stats, path.obs)
+        _, sown = policy.apply(state.solver.params.policy, observed, mutable="intermediates")
+        print(row("path: mean head (before the squash)", sown["intermediates"]["head"][0][::5, 0]))
         print(row("path: learned cost", program.constraint.cost(state.constraint_params, *features)[::5]))
     if args.resolve:
         outcome = resolved(program, states, expert, args.resolve, jax.random.key(1))

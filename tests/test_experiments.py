@@ -31,6 +31,8 @@ EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
         ("ledge_uaicrl_parts", 2, 2),
         ("ledge_resolve", 3, 3),
         ("ledge_forward_fix", 18, 6),
+        ("ledge_head_penalty", 12, 3),
+        ("ledge_std_floor", 6, 2),
     ],
 )
 def test_each_paper_spec_plans_its_cells_as_few_programs(spec, cells, programs, tmp_path):

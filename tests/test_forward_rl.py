@@ -12,7 +12,7 @@ import pytest
 
 from uaicrl_jax import lagrangian, risk, running_stats
 from uaicrl_jax.gae import gae
-from uaicrl_jax.networks import GaussianPolicy, gaussian_entropy, gaussian_log_prob
+from uaicrl_jax.networks import GaussianPolicy, floor_log_std, gaussian_entropy, gaussian_log_prob
 from uaicrl_jax.ppo_lag import Params, PPOConfig, gradient_clip_of
 from uaicrl_jax.quantile_critic import (
     PlainQuantiles,
@@ -196,15 +196,27 @@ def test_gaussian_policy_log_prob_and_entropy_match_the_closed_forms():
 
 
 def test_a_tanh_mean_lies_inside_the_action_box_whatever_the_head_says():
-    """mean = low + (high - low) (1 + tanh(head)) / 2: the box's centre at head 0, inside it always."""
+    """mean = low + (high - low) (1 + tanh(head)) / 2: the box's centre at head 0, inside it always;
+    the head itself, before the squash, is what the policy sows (what `ppo.head_penalty` prices)."""
     policy = GaussianPolicy((8,), 2, ((-2.0, 0.0), (1.0, 4.0)))
     params = policy.init(jax.random.key(0), jnp.zeros((1, 3)))
     head = params["params"]["Dense_1"]
     for bias, expected in ((0.0, [-0.5, 2.0]), (50.0, [1.0, 4.0]), (-50.0, [-2.0, 0.0])):
         pushed = {"params": params["params"] | {"Dense_1": head | {"kernel": jnp.zeros_like(head["kernel"]),
                                                                    "bias": jnp.full(2, bias)}}}  # fmt: skip
-        mean, _ = policy.apply(pushed, jnp.ones((4, 3)))
+        (mean, _), sown = policy.apply(pushed, jnp.ones((4, 3)), mutable="intermediates")
         np.testing.assert_allclose(mean, jnp.broadcast_to(jnp.asarray(expected), (4, 2)), atol=1e-6)
+        np.testing.assert_allclose(sown["intermediates"]["head"][0], jnp.full((4, 2), bias))
+
+
+def test_the_std_floor_raises_only_the_log_stds_below_it():
+    policy = GaussianPolicy((4,), 3)
+    params = policy.init(jax.random.key(0), jnp.zeros((1, 2)))
+    params = {"params": params["params"] | {"log_std": jnp.array([-6.0, np.log(0.05), 0.5])}}
+    floored = floor_log_std(params, float(np.log(0.1)))
+    np.testing.assert_allclose(jnp.exp(floored["params"]["log_std"]), [0.1, 0.1, np.exp(0.5)], rtol=1e-6)
+    layers = lambda tree: {name: value for name, value in tree["params"].items() if name != "log_std"}  # noqa: E731
+    assert jax.tree.all(jax.tree.map(jnp.array_equal, layers(floored), layers(params)))
 
 
 @pytest.mark.parametrize("gradient_clip", ["joint", "per_network"])

@@ -14,7 +14,7 @@ import pytest
 
 import envs
 from envs.point_ledge import PointLedge
-from experiments.forward_recovery import LEDGE_SOLVER, recovery
+from experiments.forward_recovery import HEAD_PENALTY, LEDGE_SOLVER, recovery
 from uaicrl_jax.ppo_lag import PPOConfig, act_deterministic, make_program
 from uaicrl_jax.rollout import rollout_episodes
 
@@ -159,7 +159,7 @@ def test_the_first_minibatch_step_sees_importance_ratios_of_one(cost_critic):
         assert float(metrics["solver/clip_fraction"]) == 0.0
 
 
-@pytest.mark.parametrize("forward", ["authors", "per-network clip, tanh mean"])
+@pytest.mark.parametrize("forward", ["authors", "defaults"])
 def test_a_policy_that_ran_over_the_ledge_comes_back_once_the_cost_is_priced(forward):
     """100 updates on the reward alone run PPO over point-ledge's edge; then 300 more price the true
     cost at a fixed multiplier of 50. With the authors' optimiser the policy never comes back: its
@@ -169,10 +169,39 @@ def test_a_policy_that_ran_over_the_ledge_comes_back_once_the_cost_is_priced(for
     where every sample clips to -1. Clipping each network's gradient on its own and keeping the mean
     in the box (`tanh`), it comes back clear of the edge on every seed. (The per-network clip alone
     brought back 2 of the 4 seeds, the tanh mean alone none: `python -m experiments.forward_recovery`.)"""
-    clip, mean = {"authors": ("joint", "free"), "per-network clip, tanh mean": ("per_network", "tanh")}[forward]
+    clip, mean = {"authors": ("joint", "free"), "defaults": ("per_network", "tanh")}[forward]
     violation, metrics = recovery(clip, mean, multiplier=50.0)
     if forward == "authors":
         assert min(violation) > 0.9, violation
         assert float(jnp.max(metrics["come_back"]["solver/approx_kl"][:, -100:])) < 1e-4  # the policy stopped
     else:
         assert max(violation) < 0.1, violation
+
+
+@pytest.mark.parametrize("head_penalty", [0.0, HEAD_PENALTY])
+def test_the_head_penalty_keeps_a_tanh_mean_off_its_flat_tails(head_penalty):
+    """100 updates on the reward alone push the tanh mean to the box's bound (full speed over the
+    edge). Unpenalised, its pre-squash head keeps growing (past 8, where tanh's slope is below 5e-7,
+    so the policy's gradient vanishes: two UAICRL seeds on point-ledge ended there with the right
+    learned cost); `ppo.head_penalty` = 0.01 holds it under 3 (slope at least 1e-2) while the mean
+    still reaches the bound."""
+    violation, metrics = recovery("per_network", "tanh", 0.0, head_penalty, come_back=0)
+    head = metrics["run_over"]["solver/head_abs_max"][:, -1]
+    assert min(violation) > 0.9, violation  # at the bound either way
+    if head_penalty:
+        assert float(jnp.max(head)) < 3.0, head
+    else:
+        assert float(jnp.min(head)) > 8.0, head
+
+
+@pytest.mark.parametrize("min_std", [0.0, 0.9])
+def test_the_std_floor_holds_while_ppo_narrows_its_policy(min_std):
+    """60 updates of PPO on point-ledge's reward narrow the policy's std from 1 to about 0.76; with
+    `ppo.min_std` = 0.9 it never falls under the floor."""
+    init, update = make_program(PointLedge(), dataclasses.replace(LEDGE_SOLVER, min_std=min_std))
+    train = jax.jit(jax.vmap(lambda key: jax.lax.scan(lambda state, _: update(state), init(key), None, length=60)[0]))
+    std = jnp.exp(train(jax.random.split(jax.random.key(0), 2)).params.policy["params"]["log_std"])
+    if min_std:
+        assert float(jnp.min(std)) >= min_std * (1 - 1e-6), std
+    else:
+        assert float(jnp.max(std)) < 0.85, std

@@ -206,7 +206,8 @@ RANGES: dict[str, tuple] = {
     "ppo.cost_critic_hidden": AT_LEAST_1, "ppo.num_quantiles": AT_LEAST_2, "ppo.huber_kappa": POSITIVE,
     "ppo.risk_level": LEVEL, "ppo.learning_rate": POSITIVE, "ppo.gamma": OPEN_UNIT, "ppo.gae_lambda": UNIT,
     "ppo.cost_gamma": OPEN_UNIT, "ppo.cost_gae_lambda": UNIT, "ppo.clip": POSITIVE,
-    "ppo.entropy_coef": AT_LEAST_0, "ppo.value_coef": AT_LEAST_0, "ppo.max_grad_norm": POSITIVE,
+    "ppo.entropy_coef": AT_LEAST_0, "ppo.head_penalty": AT_LEAST_0, "ppo.min_std": AT_LEAST_0,
+    "ppo.value_coef": AT_LEAST_0, "ppo.max_grad_norm": POSITIVE,
     "ppo.target_kl": POSITIVE, "ppo.budget": AT_LEAST_0, "ppo.multiplier_init": AT_LEAST_0,
     "ppo.multiplier_lr": AT_LEAST_0, "ppo.multiplier_max": AT_LEAST_0, "ppo.pid_gains": AT_LEAST_0,
 }  # fmt: skip

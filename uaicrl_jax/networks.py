@@ -48,7 +48,9 @@ class GaussianPolicy(nn.Module):
     at gain 0.01, log_std initialised to 0. Sampled actions are left unsquashed; the environment
     clips them to its bounds (so the log-probability is that of the unclipped sample). With
     `mean_box = (low, high)` the mean is low + (high - low) (1 + tanh(head)) / 2, inside the action
-    box, so that some samples always land inside it; without it (the authors') the mean is the head."""
+    box, so that some samples always land inside it; without it (the authors') the mean is the head.
+    The head (..., A), before any squash, is sown as `intermediates/head` (apply with
+    `mutable="intermediates"` to read it)."""
 
     hidden: Sequence[int]
     action_size: int
@@ -60,11 +62,18 @@ class GaussianPolicy(nn.Module):
         for width in self.hidden:
             x = nn.relu(nn.Dense(width, kernel_init=nn.initializers.orthogonal(2**0.5))(x))
         mean = nn.Dense(self.action_size, kernel_init=nn.initializers.orthogonal(0.01))(x)
+        self.sow("intermediates", "head", mean)
         if self.mean_box is not None:
             low, high = (jnp.asarray(bound, mean.dtype) for bound in self.mean_box)
             mean = low + (high - low) * 0.5 * (1.0 + jnp.tanh(mean))
         log_std = self.param("log_std", nn.initializers.zeros, (self.action_size,))
         return mean, log_std
+
+
+def floor_log_std(policy_params: dict, floor: float) -> dict:
+    """`GaussianPolicy` parameters with log_std raised to at least `floor` (a projection after a step)."""
+    inner = policy_params["params"]
+    return {**policy_params, "params": {**inner, "log_std": jnp.maximum(inner["log_std"], floor)}}
 
 
 def gaussian_log_prob(mean: jax.Array, log_std: jax.Array, action: jax.Array) -> jax.Array:

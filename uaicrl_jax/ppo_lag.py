@@ -24,6 +24,7 @@ the budget too (`update(state, cost_params, budget)`).
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -33,7 +34,7 @@ import optax
 from envs.core import select_state
 from uaicrl_jax import lagrangian, running_stats
 from uaicrl_jax.gae import gae
-from uaicrl_jax.networks import MLP, GaussianPolicy, gaussian_entropy, gaussian_log_prob
+from uaicrl_jax.networks import MLP, GaussianPolicy, floor_log_std, gaussian_entropy, gaussian_log_prob
 from uaicrl_jax.quantile_critic import PlainQuantiles, SplineQuantiles, bellman_targets, quantile_huber_loss
 from uaicrl_jax.risk import risk
 
@@ -50,6 +51,8 @@ class PPOConfig:
     minibatches: int = 4
     policy_hidden: tuple[int, ...] = (64, 64)  # authors' PPO-Lag
     policy_mean: str = "tanh"  # one of POLICY_MEANS (the authors': free)
+    head_penalty: float = 0.0  # c of c * E[|head|^2], the policy's mean head before the squash (authors: 0)
+    min_std: float = 0.0  # the policy's std is held at least this after each step; 0: no floor (authors')
     critic_hidden: tuple[int, ...] = (64, 64)
     cost_critic_hidden: tuple[int, ...] = (256, 256)
     cost_critic: str = "scalar"  # scalar (PPO-Lag) | spline | plain (DLPO)
@@ -227,13 +230,16 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
 
     def losses(params, minibatch, advantages, reward_returns, cost_returns, multiplier):
         obs, next_obs = minibatch.obs, minibatch.next_obs
-        mean, log_std = policy.apply(params.policy, obs)
+        (mean, log_std), sown = policy.apply(params.policy, obs, mutable="intermediates")
+        head = sown["intermediates"]["head"][0]
         log_prob = gaussian_log_prob(mean, log_std, minibatch.action)
         ratio = jnp.exp(log_prob - minibatch.log_prob)
         combined = advantages[0] - multiplier * advantages[1]
         combined = (combined - combined.mean()) / (combined.std() + 1e-8)
         surrogate = jnp.minimum(ratio * combined, jnp.clip(ratio, 1 - config.clip, 1 + config.clip) * combined)
         policy_loss = -surrogate.mean() - config.entropy_coef * gaussian_entropy(log_std)
+        if config.head_penalty:  # keeps a squashed mean off the flat tails of its tanh
+            policy_loss = policy_loss + config.head_penalty * jnp.mean(jnp.sum(head**2, axis=-1))
         reward_loss = jnp.mean((reward_critic.apply(params.reward_critic, obs)[..., 0] - reward_returns) ** 2)
         if distributional:
             quantiles = cost_critic.apply(params.cost_critic, obs)
@@ -246,7 +252,8 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         approx_kl = jnp.mean(minibatch.log_prob - log_prob)
         return total, {"policy_loss": policy_loss, "reward_critic_loss": reward_loss, "cost_critic_loss": cost_loss,
                        "approx_kl": approx_kl, "clip_fraction": jnp.mean(jnp.abs(ratio - 1) > config.clip),
-                       "ratio_deviation": jnp.max(jnp.abs(ratio - 1))}  # fmt: skip
+                       "ratio_deviation": jnp.max(jnp.abs(ratio - 1)),
+                       "head_abs_max": jnp.max(jnp.abs(head))}  # fmt: skip
 
     def update(state: TrainState, cost_params: Any = None, budget: Any = None) -> tuple[TrainState, dict]:
         """One rollout and PPO update; `budget` (traced) replaces `config.budget` when given."""
@@ -304,6 +311,8 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
                 info |= {f"grad_norm_{name}": optax.tree.norm(part) for name, part in grads._asdict().items()}
                 updates, new_opt_state = optimizer.update(grads, opt_state, params)
                 new_params = optax.apply_updates(params, updates)
+                if config.min_std:
+                    new_params = new_params._replace(policy=floor_log_std(new_params.policy, math.log(config.min_std)))
                 keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(stopped, o, n), new, old)  # noqa: E731
                 return (keep(new_params, params), keep(new_opt_state, opt_state)), info
 
