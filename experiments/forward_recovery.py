@@ -1,11 +1,11 @@
 """Whether a forward step whose policy has run over point-ledge's edge comes back once the cost is
 priced: PPO trains `--run-over` updates on the reward alone (every seed runs over the edge), then
 `--come-back` more with the true cost at a fixed multiplier, and each seed's deterministic policy is
-evaluated on 50 episodes. One row per forward step (`ppo.gradient_clip` x `ppo.policy_mean`, each
-without the head penalty, and the defaults with it: `ppo.head_penalty` = HEAD_PENALTY) and multiplier: the
-violation rate of every seed, the reward critic's and the policy's gradient norms and the largest
-|mean head| (before the squash) at the last update on the reward alone, and the largest approximate
-KL of the last 100 updates (means over the seeds).
+evaluated on 50 episodes. One row per forward step (`ppo.gradient_clip` x `ppo.policy_mean`, and
+the defaults' with `ppo.head_penalty` = HEAD_PENALTY) and multiplier: the violation rate of every
+seed, the reward critic's and the policy's gradient norms and the largest |mean head| (before the
+squash) at the last update on the reward alone, and the largest approximate KL of the last 100
+updates (means over the seeds).
 
     python -m experiments.forward_recovery [--multipliers 5 50] [--seeds 4]
 

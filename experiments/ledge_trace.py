@@ -1,10 +1,10 @@
 """What a point-task run learned, per seed, from its last checkpoint: the learned cost along x
 (standing still and running left at full speed) and the path of the returned (deterministic) policy,
 with its mean action, the mean's head before the squash and the learned cost it pays at every fifth
-step, and the policy's std. With `--resolve UPDATES`, a
-fresh forward solver (the run's, from its initial multiplier) trains for UPDATES updates against each
-seed's learned cost, frozen, and is evaluated on the true constraint: whether the learned cost,
-solved from scratch, keeps a policy feasible.
+step, and the policy's std. With `--resolve UPDATES`, a fresh forward solver (the run's, from its
+initial multiplier) trains for UPDATES updates against each seed's learned cost, frozen, and is
+evaluated on the true constraint: whether the learned cost, solved from scratch, keeps a policy
+feasible.
 
     python -m experiments.ledge_trace RUN [--iteration N] [--resolve UPDATES]
 
