@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from uaicrl_jax import ppo_lag, running_stats
+from uaicrl_jax.networks import apply_with_head
 from uaicrl_jax.rollout import rollout_episodes
 from uaicrl_jax.runner import lanes
 
@@ -59,9 +60,9 @@ def main(argv: list[str] | None = None) -> None:
     config, env, program, expert, states = trained.config, trained.env, trained.program, trained.expert, trained.states
     iteration = trained.iteration
     print(f"{config.method} on {config.env.name}, iteration {iteration}")
+    policy = ppo_lag.policy_module(env, program.ppo)
     for index, seed in enumerate(config.seeds):
         state = jax.tree.map(lambda leaf, i=index: leaf[i], states)
-        policy = ppo_lag.policy_module(env, program.ppo)
         std = jnp.exp(state.solver.params.policy["params"]["log_std"])
         print(f"\nseed {seed}: multiplier {float(state.solver.multiplier):.1f}, policy std {float(std[0]):.3f}")
         print(row("x", XS))
@@ -75,8 +76,8 @@ def main(argv: list[str] | None = None) -> None:
         print(row("path: x every 5 steps", path.next_obs[::5, 0]))
         print(row("path: mean action", path.action[::5, 0]))
         observed = running_stats.normalize(state.solver.obs_stats, path.obs)
-        _, sown = policy.apply(state.solver.params.policy, observed, mutable="intermediates")
-        print(row("path: mean head (before the squash)", sown["intermediates"]["head"][0][::5, 0]))
+        _, _, head = apply_with_head(policy, state.solver.params.policy, observed)
+        print(row("path: mean head (before the squash)", head[::5, 0]))
         print(row("path: learned cost", program.constraint.cost(state.constraint_params, *features)[::5]))
     if args.resolve:
         outcome = resolved(program, states, expert, args.resolve, jax.random.key(1))

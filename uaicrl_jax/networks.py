@@ -70,6 +70,12 @@ class GaussianPolicy(nn.Module):
         return mean, log_std
 
 
+def apply_with_head(policy: GaussianPolicy, params: dict, obs: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(mean (..., A), log_std (A,), head (..., A): the mean before any squash) of `policy` at `obs`."""
+    (mean, log_std), sown = policy.apply(params, obs, mutable="intermediates")
+    return mean, log_std, sown["intermediates"]["head"][0]
+
+
 def floor_log_std(policy_params: dict, floor: float) -> dict:
     """`GaussianPolicy` parameters with log_std raised to at least `floor` (a projection after a step)."""
     inner = policy_params["params"]

@@ -34,7 +34,14 @@ import optax
 from envs.core import select_state
 from uaicrl_jax import lagrangian, running_stats
 from uaicrl_jax.gae import gae
-from uaicrl_jax.networks import MLP, GaussianPolicy, floor_log_std, gaussian_entropy, gaussian_log_prob
+from uaicrl_jax.networks import (
+    MLP,
+    GaussianPolicy,
+    apply_with_head,
+    floor_log_std,
+    gaussian_entropy,
+    gaussian_log_prob,
+)
 from uaicrl_jax.quantile_critic import PlainQuantiles, SplineQuantiles, bellman_targets, quantile_huber_loss
 from uaicrl_jax.risk import risk
 
@@ -230,8 +237,7 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
 
     def losses(params, minibatch, advantages, reward_returns, cost_returns, multiplier):
         obs, next_obs = minibatch.obs, minibatch.next_obs
-        (mean, log_std), sown = policy.apply(params.policy, obs, mutable="intermediates")
-        head = sown["intermediates"]["head"][0]
+        mean, log_std, head = apply_with_head(policy, params.policy, obs)
         log_prob = gaussian_log_prob(mean, log_std, minibatch.action)
         ratio = jnp.exp(log_prob - minibatch.log_prob)
         combined = advantages[0] - multiplier * advantages[1]
