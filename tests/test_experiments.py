@@ -12,29 +12,36 @@ from uaicrl_jax.runner import sweep
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 
 
-@pytest.mark.parametrize(
-    "spec, cells, programs",
-    [
-        ("table2", 48, 24),
-        ("table2_authors", 48, 24),
-        ("noise_sweep", 120, 24),
-        ("table_d1", 105, 35),
-        ("fig5", 3, 3),
-        ("fig5_cpu", 8, 8),
-        ("ledge_icrl", 5, 5),
-        ("ledge_logits", 6, 6),
-        ("ledge_logits_noise", 8, 4),
-        ("ledge_uaicrl", 2, 2),
-        ("ledge_uaicrl_nrs", 2, 2),
-        ("ledge_uaicrl_005", 2, 2),
-        ("ledge_uaicrl_noise", 6, 4),
-        ("ledge_uaicrl_parts", 2, 2),
-        ("ledge_resolve", 3, 3),
-        ("ledge_forward_fix", 18, 6),
-        ("ledge_head_penalty", 12, 3),
-        ("ledge_std_floor", 6, 2),
-    ],
-)
+PLANS = [
+    ("table2", 48, 24),
+    ("table2_authors", 48, 24),
+    ("noise_sweep", 120, 24),
+    ("noise_sweep_heldout", 15, 3),
+    ("table_d1", 105, 35),
+    ("fig5", 3, 3),
+    ("fig5_cpu", 8, 8),
+    ("ledge_icrl", 5, 5),
+    ("ledge_logits", 6, 6),
+    ("ledge_logits_noise", 8, 4),
+    ("ledge_uaicrl", 2, 2),
+    ("ledge_uaicrl_nrs", 2, 2),
+    ("ledge_uaicrl_005", 2, 2),
+    ("ledge_uaicrl_noise", 6, 4),
+    ("ledge_uaicrl_parts", 2, 2),
+    ("ledge_resolve", 3, 3),
+    ("ledge_forward_fix", 18, 6),
+    ("ledge_head_penalty", 12, 3),
+    ("ledge_std_floor", 6, 2),
+    ("ledge_std_reset", 6, 2),
+    ("ledge_reset_head_penalty", 2, 1),
+]
+
+
+def test_every_spec_has_a_planned_size():
+    assert sorted(spec for spec, _, _ in PLANS) == sorted(path.stem for path in EXPERIMENTS.glob("*.toml"))
+
+
+@pytest.mark.parametrize("spec, cells, programs", PLANS)
 def test_each_paper_spec_plans_its_cells_as_few_programs(spec, cells, programs, tmp_path):
     """Numbers (p_s, sigma, seeds, demonstrations) are lanes: one program per method and map or task."""
     planned = sweep.plan(EXPERIMENTS / f"{spec}.toml", tmp_path)

@@ -139,6 +139,10 @@ def test_the_expert_seed_is_the_one_with_fewest_violations_then_most_feasible_re
         ),
         (["--env", "gridworld", "--physics", "fast"], "--physics and --noise-mode are for the MuJoCo tasks"),
         (["--env", "point-wall", "--method", "pi-lag", "--expert", "e.npz"], "--expert is for a method that learns"),
+        (
+            ["--env", "point-wall", "--method", "ppo-lag", "--set", "loop.reset_policy_std=true"],
+            "loop.reset_policy_std is for a continuous task's learned-cost loop, not env 'point-wall' with method",
+        ),
     ],
 )
 def test_bad_forward_input_gets_one_clear_sentence(argv, message, tmp_path, capsys):

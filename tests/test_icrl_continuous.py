@@ -305,3 +305,27 @@ def test_bench_icrl_times_every_phase_of_an_iteration(expert_file, tmp_path, cap
     assert "iterations would take about" in capsys.readouterr().out
     assert main(["bench", "icrl", "--env", "point-wall", "--method", "ppo-lag", "--expert", str(expert_file)]) == 2
     assert "bench icrl times an ICRL-family method (gacl, bc2l, icrl" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("reset", [False, True])
+def test_the_std_reset_starts_each_forward_step_at_the_initial_std(reset):
+    """`loop.reset_policy_std`: a learned-cost loop's forward step starts from the policy's initial
+    std (log_std 0), its mean kept; without it the policy keeps the std it ended the last step with.
+    One update moves log_std by at most about the learning rate (Adam)."""
+    import jax
+
+    import envs
+    from uaicrl_jax import programs
+    from uaicrl_jax.config import override
+    from uaicrl_jax.networks import with_log_std
+
+    tiny = ["ppo.num_envs=4", "ppo.rollout_steps=8", "ppo.minibatches=1", "ppo.epochs=1", "loop.forward_updates=1"]
+    config = override(icrl_preset("icrl", "point-ledge"), [*tiny, f"loop.reset_policy_std={str(reset).lower()}"])
+    program = programs.build(config, envs.make("point-ledge"))
+    state = program.init(jax.random.key(0), None)
+    policy = state.solver.params.policy
+    collapsed = with_log_std(policy, jax.numpy.full_like(policy["params"]["log_std"], -3.0))
+    solver = state.solver._replace(params=state.solver.params._replace(policy=collapsed))
+    after, _, _ = program.forward(solver, state.constraint_params, None, None)
+    log_std = float(after.params.policy["params"]["log_std"][0])
+    assert abs(log_std - (0.0 if reset else -3.0)) < 2 * config.ppo.learning_rate

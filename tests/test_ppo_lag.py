@@ -15,8 +15,7 @@ import pytest
 import envs
 from envs.point_ledge import PointLedge
 from experiments.forward_recovery import HEAD_PENALTY, LEDGE_SOLVER, recovery
-from uaicrl_jax.ppo_lag import PPOConfig, act_deterministic, make_program
-from uaicrl_jax.rollout import rollout_episodes
+from uaicrl_jax.ppo_lag import PPOConfig, evaluate_lanes, make_program
 
 SMALL = dataclasses.replace(
     LEDGE_SOLVER, multiplier_init=0.5, multiplier_lr=0.5,
@@ -45,13 +44,7 @@ def train_and_evaluate(config: PPOConfig, updates: int = 300, seeds: int = 3, en
         return state, metrics
 
     states, metrics = jax.jit(jax.vmap(run))(jax.random.split(jax.random.key(0), seeds))
-    violation, returns = [], []
-    for seed in range(seeds):
-        state = jax.tree.map(lambda x, i=seed: x[i], states)
-        episodes = rollout_episodes(env, act_deterministic(env, config, state), jax.random.key(1), 32, env.horizon)
-        violation.append(float(jnp.mean(jnp.max(episodes.cost, axis=1))))
-        returns.append(float(jnp.mean(jnp.sum(episodes.reward, axis=1))))
-    return violation, returns, metrics
+    return *evaluate_lanes(env, config, states, jax.random.key(1), 32), metrics
 
 
 @pytest.fixture(scope="module")
@@ -197,10 +190,12 @@ def test_the_head_penalty_keeps_a_tanh_mean_off_its_flat_tails(head_penalty):
 @pytest.mark.parametrize("min_std", [0.0, 0.9])
 def test_the_std_floor_holds_while_ppo_narrows_its_policy(min_std):
     """60 updates of PPO on point-ledge's reward narrow the policy's std from 1 to about 0.76; with
-    `ppo.min_std` = 0.9 it never falls under the floor."""
+    `ppo.min_std` = 0.9 it never falls under the floor. `solver/policy_std` reports it."""
     init, update = make_program(PointLedge(), dataclasses.replace(LEDGE_SOLVER, min_std=min_std))
-    train = jax.jit(jax.vmap(lambda key: jax.lax.scan(lambda state, _: update(state), init(key), None, length=60)[0]))
-    std = jnp.exp(train(jax.random.split(jax.random.key(0), 2)).params.policy["params"]["log_std"])
+    train = jax.jit(jax.vmap(lambda key: jax.lax.scan(lambda state, _: update(state), init(key), None, length=60)))
+    states, metrics = train(jax.random.split(jax.random.key(0), 2))
+    std = jnp.exp(states.params.policy["params"]["log_std"])
+    np.testing.assert_allclose(metrics["solver/policy_std"][:, -1], std[:, 0], rtol=1e-6)
     if min_std:
         assert float(jnp.min(std)) >= min_std * (1 - 1e-6), std
     else:

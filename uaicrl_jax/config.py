@@ -124,6 +124,9 @@ class LoopConfig:
     # continuous tasks, learned cost: results also score a fresh forward solver trained this many
     # updates on the returned constraint, frozen (results.json resolve_*); 0: off
     resolve_updates: int = 0
+    # continuous tasks, learned cost: each iteration's forward step starts with the policy's std back
+    # at its initial 1 (`networks.initial_log_std`), its mean kept; False: warm-started whole (authors')
+    reset_policy_std: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -385,6 +388,12 @@ def validate(config: TrainConfig) -> TrainConfig:
             config.loop.resolve_updates == 0 or config.method not in METHODS or METHOD_TABLE[config.method].learns_cost,
             f"loop.resolve_updates={config.loop.resolve_updates} re-solves a learned constraint, and method "
             f"{config.method!r} learns none; use 0",
+        ),
+        (
+            not config.loop.reset_policy_std
+            or (not tabular and (config.method not in METHODS or METHOD_TABLE[config.method].learns_cost)),
+            f"loop.reset_policy_std is for a continuous task's learned-cost loop, not env {config.env.name!r} "
+            f"with method {config.method!r}; use false",
         ),
         (config.expert.episodes >= 1, f"expert episodes {config.expert.episodes} must be at least 1"),
         (

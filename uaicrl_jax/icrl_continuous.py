@@ -25,6 +25,7 @@ from uaicrl_jax.constraints import ConstraintBatch
 from uaicrl_jax.ftg.continuous import ContinuousFTG, Trajectories, from_transitions
 from uaicrl_jax.icrl import AlgorithmOne, DynamicParams, FlowState, LoopState
 from uaicrl_jax.methods import Method
+from uaicrl_jax.networks import initial_log_std
 from uaicrl_jax.ppo_lag import PPOConfig
 from uaicrl_jax.rollout import Transition, rollout_episodes
 
@@ -46,6 +47,7 @@ class ContinuousProgram(AlgorithmOne):
     expert_trajectories: Trajectories | None = None  # the demonstrations, for F_e (set by `with_expert`)
     expert_budget: bool = False  # epsilon = the demonstrations' mean per-step learned cost (`with_budget`)
     resolve_updates: int = 0  # the resolve protocol's fresh solver: its updates on the returned constraint
+    reset_policy_std: bool = False  # each forward step starts from the policy's initial std (`loop.reset_policy_std`)
 
     def demonstrations_of(self, arrays: dict) -> Trajectories | None:
         """The demonstrations as (N, T) trajectories, which FTG's expert flow is fitted to (None without FTG)."""
@@ -100,9 +102,14 @@ class ContinuousProgram(AlgorithmOne):
 
     def forward(self, solver_state, constraint_params: Any, params: DynamicParams, key: jax.Array):
         """`forward_updates` PPO updates; the metrics of the last one (where the loop samples, its
-        training-episode curves renamed forward/*, since train/* are the nominal episodes). `key` is
-        unused: the PPO state carries its own."""
+        training-episode curves renamed forward/*, since train/* are the nominal episodes). With
+        `reset_policy_std` a learned-cost loop's policy starts them at its initial std: a policy that
+        exploited an earlier cost has a collapsed std, and local exploration no longer finds what the
+        new cost prices. `key` is unused: the PPO state carries its own."""
         del key
+        if self.reset_policy_std and self.samples:
+            networks = solver_state.params
+            solver_state = solver_state._replace(params=networks._replace(policy=initial_log_std(networks.policy)))
         update, budget = self.solver[1], params.solver.budget if self.budget_from_expert else None
         solver_state, history = jax.lax.scan(
             lambda state, _: update(state, constraint_params, budget), solver_state, None, length=self.forward_updates

@@ -76,10 +76,19 @@ def apply_with_head(policy: GaussianPolicy, params: dict, obs: jax.Array) -> tup
     return mean, log_std, sown["intermediates"]["head"][0]
 
 
+def with_log_std(policy_params: dict, log_std: jax.Array) -> dict:
+    """`GaussianPolicy` parameters with their log_std (A,) replaced by `log_std`."""
+    return {**policy_params, "params": {**policy_params["params"], "log_std": log_std}}
+
+
 def floor_log_std(policy_params: dict, floor: float) -> dict:
     """`GaussianPolicy` parameters with log_std raised to at least `floor` (a projection after a step)."""
-    inner = policy_params["params"]
-    return {**policy_params, "params": {**inner, "log_std": jnp.maximum(inner["log_std"], floor)}}
+    return with_log_std(policy_params, jnp.maximum(policy_params["params"]["log_std"], floor))
+
+
+def initial_log_std(policy_params: dict) -> dict:
+    """`GaussianPolicy` parameters with log_std back at its initial value 0 (std 1), the mean kept."""
+    return with_log_std(policy_params, jnp.zeros_like(policy_params["params"]["log_std"]))
 
 
 def gaussian_log_prob(mean: jax.Array, log_std: jax.Array, action: jax.Array) -> jax.Array:

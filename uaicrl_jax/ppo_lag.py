@@ -44,6 +44,7 @@ from uaicrl_jax.networks import (
 )
 from uaicrl_jax.quantile_critic import PlainQuantiles, SplineQuantiles, bellman_targets, quantile_huber_loss
 from uaicrl_jax.risk import risk
+from uaicrl_jax.rollout import rollout_episodes
 
 COST_CRITICS = ("scalar", "spline", "plain")
 GRADIENT_CLIPS = ("joint", "per_network")  # one global norm over the three networks (authors') | one each
@@ -346,6 +347,7 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
             "train/nonfinite_envs": nonfinite_envs.astype(jnp.float32),  # raw next observations
             "train/unstable_steps": jnp.sum(unstable),
             "solver/multiplier": multiplier,
+            "solver/policy_std": jnp.mean(jnp.exp(params.policy["params"]["log_std"])),  # after the update
             "solver/cost_per_step": mean_cost,
             "train/true_cost_per_step": jnp.mean(true_cost),
             "train/reward": jnp.mean(last[:, 0]),
@@ -382,3 +384,15 @@ def act_deterministic(env, config: PPOConfig, state: TrainState):
         return mean
 
     return act
+
+
+def evaluate_lanes(env, config: PPOConfig, states: TrainState, key: jax.Array, episodes: int):
+    """Each lane of the stacked `states` (leading axis S): its deterministic policy on `episodes` fresh
+    episodes from `key` -> (violation rate (S,), mean episode return (S,)), as Python floats."""
+    violation, returns = [], []
+    for lane in range(jax.tree.leaves(states)[0].shape[0]):
+        state = jax.tree.map(lambda x, i=lane: x[i], states)
+        rolled = rollout_episodes(env, act_deterministic(env, config, state), key, episodes, env.horizon)
+        violation.append(float(jnp.mean(jnp.max(rolled.cost, axis=1))))
+        returns.append(float(jnp.mean(jnp.sum(rolled.reward, axis=1))))
+    return violation, returns

@@ -119,6 +119,7 @@ def build_continuous(config: TrainConfig, env, method: methods.Method) -> Contin
         nominal_steps=f.nominal_steps,
         expert_budget=config.solver.budget_from == "expert",
         resolve_updates=config.loop.resolve_updates,
+        reset_policy_std=config.loop.reset_policy_std,
     )
 
 

@@ -35,6 +35,8 @@ from uaicrl_jax.runner import driver, evaluation, train
 from uaicrl_jax.runner.checkpoint import Checkpoints
 from uaicrl_jax.runner.logging import progress_line, write_json
 
+GROUPS = "groups"  # a sweep folder's subfolder of group folders, beside cells/
+
 # The config fields that only feed a lane's numbers: its seeds, its demonstrations, the dynamic
 # parameters (`icrl.dynamic_params`), and where it writes.
 LANE_FIELDS = (
@@ -237,7 +239,7 @@ def restore_trained(run_dir: Path, like, iteration: int | None = None, warn: Cal
     timing = run_dir / "timing.json"
     lanes_of = json.loads(timing.read_text()).get("lanes_of") if timing.is_file() else None
     if lanes_of is not None:
-        folder = Path(lanes_of) if Path(lanes_of).is_dir() else run_dir.parent.parent / "groups" / Path(lanes_of).name
+        folder = Path(lanes_of) if Path(lanes_of).is_dir() else run_dir.parent.parent / GROUPS / Path(lanes_of).name
         if not (folder / "group.json").is_file():
             raise driver.TrainingError(f"run {str(run_dir)!r} trained as lanes of group {str(folder)!r}, which is gone")
         record = json.loads((folder / "group.json").read_text())

@@ -311,7 +311,7 @@ def run_group(
 ) -> list[dict]:
     """Run one group: a single cell as `uaicrl train` runs it, several as the lanes of one program
     (`lanes.run_lanes`); each resumed where it was started."""
-    from uaicrl_jax.runner.lanes import run_lanes
+    from uaicrl_jax.runner.lanes import GROUPS, run_lanes
     from uaicrl_jax.runner.train import train
 
     configs = [dataclasses.replace(c, resume=state_of(Path(c.out)) != "new") for _, c in members]
@@ -322,7 +322,7 @@ def run_group(
     )
     if len(configs) == 1:
         return [train(configs[0], log)]
-    return run_lanes(configs, out / "groups" / group.name, log)
+    return run_lanes(configs, out / GROUPS / group.name, log)
 
 
 def result_rows(grid: list[Cell], configs: list[TrainConfig]) -> Iterator[dict[str, Any]]:
