@@ -388,7 +388,7 @@ def act_deterministic(env, config: PPOConfig, state: TrainState):
 
 def evaluate_lanes(env, config: PPOConfig, states: TrainState, key: jax.Array, episodes: int):
     """Each lane of the stacked `states` (leading axis S): its deterministic policy on `episodes` fresh
-    episodes from `key` -> (violation rate (S,), mean episode return (S,)), as Python floats."""
+    episodes from `key` -> (each lane's violation rate, each lane's mean episode return), S floats each."""
     violation, returns = [], []
     for lane in range(jax.tree.leaves(states)[0].shape[0]):
         state = jax.tree.map(lambda x, i=lane: x[i], states)
