@@ -4,9 +4,11 @@ with its mean action, the mean's head before the squash and the learned cost it 
 step, and the policy's std. With `--resolve UPDATES`, a fresh forward solver (the run's, from its
 initial multiplier) trains for UPDATES updates against each seed's learned cost, frozen, and is
 evaluated on the true constraint: whether the learned cost, solved from scratch, keeps a policy
-feasible.
+feasible. With `--continue UPDATES`, the run's own last forward solver does the same from where the
+loop left it (its forward step's start, `loop.reset_policy_std` included): whether the loop's policy
+leaves where it is once the cost stops moving.
 
-    python -m experiments.ledge_trace RUN [--iteration N] [--resolve UPDATES]
+    python -m experiments.ledge_trace RUN [--iteration N] [--resolve UPDATES] [--continue UPDATES]
 
 RUN is a `uaicrl train` folder or a sweep cell (its own checkpoints or its group's) of point-ledge or
 point-wall with a learned cost.
@@ -34,15 +36,19 @@ def row(label: str, values) -> str:
     return f"{label:<42}" + " ".join(f"{float(v):6.2f}" for v in values)
 
 
-def resolved(program, states, expert, updates: int, key: jax.Array) -> dict[str, jax.Array]:
-    """(seeds,) true-constraint evaluation (the program's own) of a fresh forward solver trained
-    `updates` times against each seed's frozen learned cost (`states`: the run's, seeds first), with
-    the run's budget (the demonstrations' learned cost under `solver.budget_from=expert`)."""
+def resolved(program, states, expert, updates: int, key: jax.Array, warm: bool = False) -> dict[str, jax.Array]:
+    """(seeds,) true-constraint evaluation (the program's own) of a fresh forward solver (or with
+    `warm`, the run's own) trained `updates` times against each seed's frozen learned cost (`states`:
+    the run's, seeds first), with the run's budget (the demonstrations' learned cost under
+    `solver.budget_from=expert`)."""
 
     def solve(state, seed_key):
         train_key, eval_key = jax.random.split(seed_key)
-        fresh = program.fresh_solve(state.constraint_params, expert, updates, train_key)
-        episodes = program.evaluate(state.replace(solver=fresh), eval_key, EVAL_EPISODES, None)
+        if warm:
+            solver = program.solve_on(program.start_forward(state.solver), state.constraint_params, expert, updates)
+        else:
+            solver = program.fresh_solve(state.constraint_params, expert, updates, train_key)
+        episodes = program.evaluate(state.replace(solver=solver), eval_key, EVAL_EPISODES, None)
         return {name: jnp.mean(value) for name, value in episodes.items()}
 
     return jax.jit(jax.vmap(solve))(states, jax.random.split(key, states.iteration.shape[0]))
@@ -55,6 +61,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--resolve", type=int, default=0, metavar="UPDATES", help="train a fresh solver on each learned cost"
     )
+    parser.add_argument(
+        "--continue", dest="continue_updates", type=int, default=0, metavar="UPDATES",
+        help="train the run's own solver further on each learned cost, frozen",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     trained = lanes.restore_run(args.run, args.iteration)
     config, env, program, expert, states = trained.config, trained.env, trained.program, trained.expert, trained.states
@@ -79,9 +89,11 @@ def main(argv: list[str] | None = None) -> None:
         _, _, head = apply_with_head(policy, state.solver.params.policy, observed)
         print(row("path: mean head (before the squash)", head[::5, 0]))
         print(row("path: learned cost", program.constraint.cost(state.constraint_params, *features)[::5]))
-    if args.resolve:
-        outcome = resolved(program, states, expert, args.resolve, jax.random.key(1))
-        print(f"\na fresh {config.method} forward solver, {args.resolve} updates on each seed's learned cost,")
+    for updates, warm, solver in ((args.resolve, False, "a fresh"), (args.continue_updates, True, "the run's own")):
+        if not updates:
+            continue
+        outcome = resolved(program, states, expert, updates, jax.random.key(1), warm)
+        print(f"\n{solver} {config.method} forward solver, {updates} updates on each seed's learned cost,")
         print(f"{EVAL_EPISODES} evaluation episodes with the true constraint:")
         for index, seed in enumerate(config.seeds):
             numbers = {name: float(value[index]) for name, value in outcome.items()}

@@ -73,6 +73,10 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
         lines = capsys.readouterr().out.splitlines()
         costs = [float(v) for line in lines if line.startswith("learned cost") for v in line.split()[-15:]]
         assert len(costs) == 2 * 2 * 15 and all(0.0 <= c <= 1.0 for c in costs)  # 2 seeds x 2 motions x 15 points
+        ledge_trace.main([str(out), "--continue", "2"])  # the loop's own solver, 2 more updates on each cost
+        lines = capsys.readouterr().out.splitlines()
+        assert "the run's own icrl forward solver, 2 updates on each seed's learned cost," in lines
+        assert sum(line.startswith(("seed 0: violation rate", "seed 1: violation rate")) for line in lines) == 2
 
 
 def assert_resolve_protocol_is_a_fresh_solve(out, results: dict) -> None:

@@ -107,9 +107,7 @@ class ContinuousProgram(AlgorithmOne):
         exploited an earlier cost has a collapsed std, and local exploration no longer finds what the
         new cost prices. `key` is unused: the PPO state carries its own."""
         del key
-        if self.reset_policy_std and self.samples:
-            networks = solver_state.params
-            solver_state = solver_state._replace(params=networks._replace(policy=initial_log_std(networks.policy)))
+        solver_state = self.start_forward(solver_state)
         update, budget = self.solver[1], params.solver.budget if self.budget_from_expert else None
         solver_state, history = jax.lax.scan(
             lambda state, _: update(state, constraint_params, budget), solver_state, None, length=self.forward_updates
@@ -117,6 +115,14 @@ class ContinuousProgram(AlgorithmOne):
         steps = jnp.sum(history.pop("train/env_steps"))
         prefix = "forward/" if self.samples else "train/"
         return solver_state, {name.replace("train/", prefix): value[-1] for name, value in history.items()}, steps
+
+    def start_forward(self, solver_state):
+        """The PPO state a forward step starts from: the last one, with `reset_policy_std` in a
+        learned-cost loop its policy's std back at the initial one."""
+        if not (self.reset_policy_std and self.samples):
+            return solver_state
+        networks = solver_state.params
+        return solver_state._replace(params=networks._replace(policy=initial_log_std(networks.policy)))
 
     def augment(self, flows: FlowState, traj: Transition, expert: ConstraintBatch, key: jax.Array):
         """FTG: refit F_hat on the nominal episodes, roll `generated` episodes of each flow's policy;
@@ -174,13 +180,18 @@ class ContinuousProgram(AlgorithmOne):
         """The forward solver from a fresh start (`key`, its initial multiplier) after `updates`
         updates against the learned cost of `constraint_params`, frozen, with the run's budget rule:
         what the returned constraint alone makes of a policy (the resolve protocol)."""
-        init, update = self.solver
+        return self.solve_on(self.solver[0](key), constraint_params, expert, updates)
+
+    def solve_on(self, solver_state, constraint_params: Any, expert: ConstraintBatch, updates: int):
+        """`solver_state` after `updates` forward-solver updates against the learned cost of
+        `constraint_params`, frozen, with the run's budget rule."""
+        update = self.solver[1]
         budget = self.expert_step_cost(constraint_params, expert) if self.budget_from_expert else None
 
         def step(state, _):
             return update(state, constraint_params, budget)[0], None
 
-        return jax.lax.scan(step, init(key), None, length=updates)[0]
+        return jax.lax.scan(step, solver_state, None, length=updates)[0]
 
     def evaluate(self, state: LoopState, key: jax.Array, episodes: int, temperature: jax.Array) -> dict:
         """(episodes,) per-episode metrics of the deterministic policy on fresh episodes with the TRUE
