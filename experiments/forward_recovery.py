@@ -22,8 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from envs.point_ledge import PointLedge
-from uaicrl_jax.networks import initial_log_std
-from uaicrl_jax.ppo_lag import GRADIENT_CLIPS, POLICY_MEANS, PPOConfig, evaluate_lanes, make_program
+from uaicrl_jax.ppo_lag import GRADIENT_CLIPS, POLICY_MEANS, PPOConfig, evaluate_lanes, make_program, with_initial_std
 
 LEDGE_SOLVER = PPOConfig(
     num_envs=16, rollout_steps=64, epochs=4, minibatches=4, policy_hidden=(32, 32), critic_hidden=(32, 32),
@@ -31,7 +30,7 @@ LEDGE_SOLVER = PPOConfig(
 )  # fmt: skip
 HEAD_PENALTY = 0.01  # `ppo.head_penalty` of experiments/ledge_head_penalty.toml
 EVAL_EPISODES = 50
-RUN_OVER_METRICS = ("grad_norm_reward_critic", "grad_norm_policy", "head_abs_max")
+RUN_OVER_METRICS = ("grad_norm_reward_critic", "grad_norm_policy", "head_abs_max", "policy_std")
 
 
 def recovery(
@@ -45,7 +44,7 @@ def recovery(
     come_back: int = 300,
 ) -> tuple[list[float], dict]:
     """(each seed's violation rate after coming back, {"run_over" | "come_back": that phase's update
-    metrics, each (seeds, updates); "run_over_std": (seeds,) the policy's std after the first phase})."""
+    metrics, each (seeds, updates)})."""
     env = PointLedge()
     reward_only = dataclasses.replace(
         LEDGE_SOLVER, gradient_clip=gradient_clip, policy_mean=policy_mean, head_penalty=head_penalty,
@@ -57,12 +56,11 @@ def recovery(
 
     def run(key):
         state, ran_over = jax.lax.scan(lambda state, _: run_over_update(state), init(key), None, length=run_over)
-        std = jnp.exp(state.params.policy["params"]["log_std"][0])
         state = state._replace(multiplier=jnp.float32(multiplier))
         if reset_std:
-            state = state._replace(params=state.params._replace(policy=initial_log_std(state.params.policy)))
+            state = with_initial_std(state)
         state, came_back = jax.lax.scan(lambda state, _: priced_update(state), state, None, length=come_back)
-        return state, {"run_over": ran_over, "come_back": came_back, "run_over_std": std}
+        return state, {"run_over": ran_over, "come_back": came_back}
 
     states, metrics = jax.jit(jax.vmap(run))(jax.random.split(jax.random.key(0), seeds))
     violation, _ = evaluate_lanes(env, priced, states, jax.random.key(1), EVAL_EPISODES)
@@ -75,7 +73,7 @@ def row(clip: str, mean: str, penalty: float, reset: bool, multiplier: float, se
     last = {name: float(jnp.mean(metrics["run_over"][f"solver/{name}"][:, -1])) for name in RUN_OVER_METRICS}
     kl = float(jnp.mean(jnp.max(metrics["come_back"]["solver/approx_kl"][:, -100:], axis=1)))
     norms = f"{last['grad_norm_reward_critic']:.3g}, {last['grad_norm_policy']:.3g}"
-    head, std = f"{last['head_abs_max']:.1f}", f"{float(jnp.mean(metrics['run_over_std'])):.3f}"
+    head, std = f"{last['head_abs_max']:.1f}", f"{last['policy_std']:.3f}"
     step = f"{clip:<11} {mean:<4} {penalty:<5g} {'yes' if reset else 'no':<3} {multiplier:<4g}"
     return f"{step} | {' '.join(f'{v:.2f}' for v in violation)} | {norms} | {head} | {std} | {kl:.2g}"
 

@@ -25,7 +25,6 @@ from uaicrl_jax.constraints import ConstraintBatch
 from uaicrl_jax.ftg.continuous import ContinuousFTG, Trajectories, from_transitions
 from uaicrl_jax.icrl import AlgorithmOne, DynamicParams, FlowState, LoopState
 from uaicrl_jax.methods import Method
-from uaicrl_jax.networks import initial_log_std
 from uaicrl_jax.ppo_lag import PPOConfig
 from uaicrl_jax.rollout import Transition, rollout_episodes
 
@@ -119,10 +118,7 @@ class ContinuousProgram(AlgorithmOne):
     def start_forward(self, solver_state):
         """The PPO state a forward step starts from: the last one, with `reset_policy_std` in a
         learned-cost loop its policy's std back at the initial one."""
-        if not (self.reset_policy_std and self.samples):
-            return solver_state
-        networks = solver_state.params
-        return solver_state._replace(params=networks._replace(policy=initial_log_std(networks.policy)))
+        return ppo_lag.with_initial_std(solver_state) if self.reset_policy_std and self.samples else solver_state
 
     def augment(self, flows: FlowState, traj: Transition, expert: ConstraintBatch, key: jax.Array):
         """FTG: refit F_hat on the nominal episodes, roll `generated` episodes of each flow's policy;

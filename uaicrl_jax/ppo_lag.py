@@ -41,6 +41,7 @@ from uaicrl_jax.networks import (
     floor_log_std,
     gaussian_entropy,
     gaussian_log_prob,
+    initial_log_std,
 )
 from uaicrl_jax.quantile_critic import PlainQuantiles, SplineQuantiles, bellman_targets, quantile_huber_loss
 from uaicrl_jax.risk import risk
@@ -384,6 +385,11 @@ def act_deterministic(env, config: PPOConfig, state: TrainState):
         return mean
 
     return act
+
+
+def with_initial_std(state: TrainState) -> TrainState:
+    """`state` with its policy's std back at the initial 1 (`networks.initial_log_std`), all else kept."""
+    return state._replace(params=state.params._replace(policy=initial_log_std(state.params.policy)))
 
 
 def evaluate_lanes(env, config: PPOConfig, states: TrainState, key: jax.Array, episodes: int):
