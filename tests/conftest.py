@@ -6,11 +6,12 @@ import pytest
 
 import envs
 
-# One thread per op: two pytest workers share the two cores. XLA keeps its default optimisation
-# level: without LLVM's optimisations the MuJoCo programs compile no faster on jax 0.10.2 (UAICRL
-# on Biased Pendulum: 223 s at level 0, 233 s at the default) and the Gridworld runs run 3x slower
-# (the default UAICRL run of tests/test_learning.py: 340 s against 135 s).
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+# One thread per op: two pytest workers share the two cores. LLVM at -O1 (XLA's default is -O2): on
+# jax 0.10.2 it halves the compile of a program without MuJoCo (UAICRL's point-wall chunk: 54 -> 32 s,
+# its init 25 -> 11 s) and runs it as fast (5.0 -> 4.7 s); a MuJoCo program's compile is mostly XLA's
+# own passes and gains less (UAICRL on Biased Pendulum 107 -> 98 s). Level 0 compiles faster still but
+# runs 2.6x slower. The CLI keeps XLA's default.
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false --xla_backend_optimization_level=1")
 envs.use_plain_cpu_scheduler()  # as the CLI does: the MJX tests step many envs in-process
 
 
