@@ -35,6 +35,7 @@ PLANS = [
     ("ledge_std_reset", 6, 2),
     ("ledge_reset_head_penalty", 2, 1),
     ("ledge_reset_budget", 2, 1),
+    ("ledge_resolve_defaults", 3, 3),
 ]
 
 
