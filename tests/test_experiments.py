@@ -36,6 +36,7 @@ PLANS = [
     ("ledge_reset_head_penalty", 2, 1),
     ("ledge_reset_budget", 2, 1),
     ("ledge_resolve_defaults", 3, 3),
+    ("ledge_resolve_epistemic", 2, 2),
 ]
 
 
