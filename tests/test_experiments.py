@@ -37,6 +37,7 @@ PLANS = [
     ("ledge_reset_budget", 2, 1),
     ("ledge_resolve_defaults", 3, 3),
     ("ledge_resolve_epistemic", 2, 2),
+    ("lanes_halfcheetah", 3, 1),
 ]
 
 
