@@ -91,8 +91,10 @@ def _make_mujoco(name: str) -> Callable[..., Any]:
     return make_task
 
 
+GRIDWORLD_LANE_OPTIONS = ("random_rate", "setting", "map_file")  # p_s and a map (of one size: `Gridworld`)
+
 _REGISTRY: dict[str, Entry] = {
-    "gridworld": Entry(make_gridworld, "tabular", gridworld_options, lane_options=("random_rate",)),
+    "gridworld": Entry(make_gridworld, "tabular", gridworld_options, lane_options=GRIDWORLD_LANE_OPTIONS),
     "point-wall": Entry(PointWall, "continuous", no_options),
     "point-ledge": Entry(PointLedge, "continuous", point_ledge_options, lane_options=("noise_std",)),
 } | {

@@ -18,6 +18,7 @@ benchmark never admits action 7 through an off-by-one).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 from pathlib import Path
@@ -156,7 +157,9 @@ class Gridworld:
     """Pure-JAX stochastic Gridworld with Brax-style `reset(key)` and `step(state, action)`.
 
     Observation: (row, col) as float32 ("coords", size 2) or a one-hot cell vector ("onehot").
-    `info["cost"]` is the true cost of the step (1 for entering a constrained cell).
+    `info["cost"]` is the true cost of the step (1 for entering a constrained cell). The map and
+    p_s enter the dynamics only as the arrays of `lane_fields`, so the lanes of one compiled program
+    may hold different maps of one size (`grid` is then the first lane's; the steps read its size).
     """
 
     grid: GridMap
@@ -164,7 +167,8 @@ class Gridworld:
     horizon: int = 50
     observation: str = "coords"
     name: str = "gridworld"
-    lane_fields = ("next_probs",)  # what `random_rate` changes (`envs.core.lane_values`)
+    # what `random_rate` and a map of the same size change (`envs.core.lane_values`)
+    lane_fields = ("next_cells", "next_probs", "constrained_cells", "start_cell", "goal_cell")
 
     def __post_init__(self) -> None:
         if self.observation not in ("coords", "onehot"):
@@ -178,6 +182,8 @@ class Gridworld:
         object.__setattr__(self, "next_cells", next_cells)
         object.__setattr__(self, "next_probs", probs)
         object.__setattr__(self, "constrained_cells", constrained)
+        object.__setattr__(self, "start_cell", self.grid.start[0] * self.grid.width + self.grid.start[1])
+        object.__setattr__(self, "goal_cell", self.grid.goal[0] * self.grid.width + self.grid.goal[1])
 
     # ---- sizes and exact model -------------------------------------------------------------
     @property
@@ -196,29 +202,17 @@ class Gridworld:
     def action_size(self) -> int:
         return NUM_ACTIONS
 
-    @property
-    def start_cell(self) -> int:
-        return self.grid.start[0] * self.grid.width + self.grid.start[1]
-
-    @property
-    def goal_cell(self) -> int:
-        return self.grid.goal[0] * self.grid.width + self.grid.goal[1]
-
     def transition_tensor(self) -> np.ndarray:
         """Exact P(s' | s, a), (S, A, S)."""
         return transition_tensor(self.grid, self.random_rate)
 
-    def terminal_cells(self) -> np.ndarray:
+    def terminal_cells(self) -> jax.Array:
         """(S,) bool: cells where the episode has ended (the goal)."""
-        terminal = np.zeros(self.num_states, bool)
-        terminal[self.goal_cell] = True
-        return terminal
+        return jnp.arange(self.num_states) == self.goal_cell
 
-    def reward_on_entry(self) -> np.ndarray:
+    def reward_on_entry(self) -> jax.Array:
         """(S,) reward for entering each cell: 1 at the goal."""
-        reward = np.zeros(self.num_states, np.float32)
-        reward[self.goal_cell] = 1.0
-        return reward
+        return self.terminal_cells().astype(jnp.float32)
 
     def options(self) -> dict:
         """What identifies this task, stored with expert data and results."""
@@ -229,6 +223,19 @@ class Gridworld:
             "horizon": self.horizon,
             "observation": self.observation,
         }
+
+    def exact_moves(self) -> "Gridworld":
+        """This map with p_s = 0, every intended move applied (`successor_table(grid, 0)`), built
+        from the arrays alone so that a lane's copy (`envs.core.on_lane`) keeps its own map: an
+        intended move k is outcome k (an off-grid one stays put through `next_cells`), and the
+        absorbing goal takes outcome 0."""
+        num_moves = self.next_probs.shape[-1]
+        at_goal = (jnp.arange(self.num_states) == self.goal_cell)[:, None, None]
+        probs = jnp.where(at_goal, jnp.eye(num_moves)[0], jnp.eye(num_moves)[None])
+        exact = copy.copy(self)
+        object.__setattr__(exact, "random_rate", 0.0)
+        object.__setattr__(exact, "next_probs", jnp.broadcast_to(probs, self.next_probs.shape))
+        return exact
 
     # ---- observations ----------------------------------------------------------------------
     def observe(self, cell: jax.Array) -> jax.Array:

@@ -13,10 +13,10 @@ EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 
 
 PLANS = [
-    ("table2", 48, 24),
-    ("table2_authors", 48, 24),
-    ("noise_sweep", 120, 24),
-    ("noise_sweep_heldout", 15, 3),
+    ("table2", 48, 8),
+    ("table2_authors", 48, 8),
+    ("noise_sweep", 120, 8),
+    ("noise_sweep_heldout", 15, 1),
     ("table_d1", 105, 35),
     ("fig5", 3, 3),
     ("fig5_cpu", 8, 8),
@@ -47,7 +47,7 @@ def test_every_spec_has_a_planned_size():
 
 @pytest.mark.parametrize("spec, cells, programs", PLANS)
 def test_each_paper_spec_plans_its_cells_as_few_programs(spec, cells, programs, tmp_path):
-    """Numbers (p_s, sigma, seeds, demonstrations) are lanes: one program per method and map or task."""
+    """Numbers (p_s, sigma, seeds, demonstrations, maps of one size) are lanes: one program per method and task."""
     planned = sweep.plan(EXPERIMENTS / f"{spec}.toml", tmp_path)
     assert (len(planned.grid), len(planned.groups)) == (cells, programs)
     methods_of = {tuple(sorted({planned.configs[i].method for i in group.members})) for group in planned.groups}

@@ -5,6 +5,7 @@ import optax
 import pytest
 
 import envs
+from envs.gridworld import Gridworld, parse_map
 from uaicrl_jax import experts
 from uaicrl_jax.ftg.discrete import CellPaths, DiscreteFTG, entered_cells, novel_fraction
 from uaicrl_jax.ftg.flow_matching import flow_matching_loss, flow_matching_residuals
@@ -67,3 +68,38 @@ def test_novel_fraction():
     data = jnp.array([[1, 2, -1], [3, 4, 5]])
     made = jnp.array([[1, 2, -1], [1, 2, 5], [3, 4, 5], [0, 0, 0]])
     assert float(novel_fraction(made, data)) == 0.5
+
+
+def test_the_dag_and_the_generated_paths_of_each_lane_are_its_own_maps():
+    """Under a vmap over maps of one size (the lanes of a sweep), each lane's edges and parents are
+    those its own map gives, found by brute force: (s, t, k) exists iff move k leaves s on the
+    grid and s is not the goal, and the parent of (s', t + 1) by k is the edge (s, t, k) into s'.
+    A flow's generated paths on a lane are those it generates on the lane's own map."""
+    near_goal = Gridworld(parse_map("S......\n.G.....\n" + ".......\n" * 5), 0.01, horizon=6)
+    maps = [envs.make("gridworld", setting=1, horizon=6), near_goal]  # goal at (6, 0) and at (1, 1)
+    values = jax.tree.map(lambda *leaves: jnp.stack(leaves), *[envs.lane_values(env) for env in maps])
+    params, _ = DiscreteFTG(maps[0], hidden=(16,)).init(jax.random.key(0))
+    key = jax.random.key(1)
+
+    def dag_of(lane: dict) -> tuple[jax.Array, jax.Array, jax.Array]:
+        env = envs.on_lane(maps[0], lane)  # map 1's env holding the lane's arrays
+        ftg = DiscreteFTG(env, hidden=(16,))
+        return ftg.edge_valid(), ftg.parent_edges(), entered_cells(env, ftg.generate(params, env, key, 8))
+
+    valid, parents, generated = jax.vmap(dag_of)(values)
+    for lane, env in enumerate(maps):
+        expected_valid = np.zeros((env.num_states, 7, 8), bool)
+        expected_parents = -np.ones((env.num_states, 7, 8), np.int64)
+        for cell in range(env.num_states):
+            for move in range(8):
+                child = env.next_cells[cell, move]
+                if child == cell or cell == env.goal_cell:
+                    continue
+                expected_valid[cell, :6, move] = True
+                for time in range(6):
+                    expected_parents[child, time + 1, move] = (cell * 7 + time) * 8 + move
+        np.testing.assert_array_equal(valid[lane], expected_valid)
+        np.testing.assert_array_equal(parents[lane], expected_parents)
+        alone = DiscreteFTG(env, hidden=(16,)).generate(params, env, key, 8)
+        np.testing.assert_array_equal(generated[lane], entered_cells(env, alone))
+    assert not np.array_equal(generated[0], generated[1])  # the two maps' paths differ

@@ -142,3 +142,13 @@ def test_missing_map_file_and_bad_options():
         envs.make("gridworld", random_rate=1.5)
     with pytest.raises(ValueError, match="unknown environment 'maze'"):
         envs.make("maze")
+
+
+@pytest.mark.parametrize("setting", [1, 2, 3])
+def test_exact_moves_is_the_map_at_random_rate_zero(setting):
+    env = envs.make("gridworld", setting=setting, random_rate=0.2)
+    next_cells, probs = successor_table(env.grid, 0.0)
+    exact = env.exact_moves()
+    np.testing.assert_array_equal(exact.next_cells, next_cells)
+    np.testing.assert_array_equal(exact.next_probs, probs)
+    assert exact.random_rate == 0.0 and env.random_rate == 0.2

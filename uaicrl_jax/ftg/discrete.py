@@ -78,29 +78,30 @@ class DiscreteFTG:
         onehot_time = np.eye(self.num_times)[times]
         return jnp.asarray(np.concatenate([coords, onehot_cell, onehot_time], axis=-1), jnp.float32)
 
-    def edge_valid(self) -> np.ndarray:
+    def edge_valid(self) -> jax.Array:
         """(S, H+1, 8) edges that exist: an on-grid move from a non-terminal state before the horizon."""
-        next_cells = np.asarray(self.env.next_cells)
-        moves = next_cells != np.arange(self.env.num_states)[:, None]
-        moves[self.env.goal_cell] = False
-        valid = np.broadcast_to(moves[:, None, :], (self.env.num_states, self.num_times, 8)).copy()
-        valid[:, -1] = False
-        return valid
+        cells = jnp.arange(self.env.num_states)
+        moves = (jnp.asarray(self.env.next_cells) != cells[:, None]) & (cells != self.env.goal_cell)[:, None]
+        before_horizon = jnp.arange(self.num_times) < self.num_times - 1
+        return moves[:, None, :] & before_horizon[None, :, None]
 
     def edge_index(self, cell, time, move):
         return (cell * self.num_times + time) * 8 + move
 
-    def parent_edges(self) -> np.ndarray:
-        """(S, H+1, 8) index of the edge from each parent (cell - move_k, t - 1) by move k, or -1."""
-        next_cells, valid = np.asarray(self.env.next_cells), self.edge_valid()
-        parents = -np.ones((self.env.num_states, self.num_times, 8), np.int64)
-        for parent in range(self.env.num_states):
-            for move in range(8):
-                child = next_cells[parent, move]
-                for time in range(1, self.num_times):
-                    if valid[parent, time - 1, move]:
-                        parents[child, time, move] = self.edge_index(parent, time - 1, move)
-        return parents
+    def parent_edges(self) -> jax.Array:
+        """(S, H+1, 8) index of the edge from each parent (cell - move_k, t - 1) by move k, or -1. Two
+        parents never share a child by the same move (the moves are translations), so the scatter
+        writes each entry at most once."""
+        num_states, num_times = self.env.num_states, self.num_times
+        parent = jnp.arange(num_states)[:, None, None]
+        time = jnp.arange(num_times - 1)[None, :, None]
+        move = jnp.arange(8)[None, None, :]
+        child = jnp.asarray(self.env.next_cells)[:, None, :]
+        shape = (num_states, num_times - 1, 8)
+        child = jnp.where(self.edge_valid()[:, :-1], child, num_states)  # an edge that does not exist: dropped
+        parents = -jnp.ones((num_states, num_times, 8), jnp.int32)
+        at = (jnp.broadcast_to(child, shape), jnp.broadcast_to(time + 1, shape), jnp.broadcast_to(move, shape))
+        return parents.at[at].set(jnp.broadcast_to(self.edge_index(parent, time, move), shape), mode="drop")
 
     # ---- the network ----------------------------------------------------------------------------
     def init(self, key: jax.Array) -> tuple[Any, Any]:
@@ -216,8 +217,7 @@ class DiscreteFTG:
     def generate(self, params: Any, env, key: jax.Array, count: int) -> rollout.Transition:
         """`count` trajectories sampled from p_F(s' | s) = F(s -> s') / F(s), (count, H, ...): the
         chosen move is applied exactly (`env`, the flow's own, with random rate 0 is the state graph)."""
-        exact_moves = dataclasses.replace(env, random_rate=0.0)
-        return rollout.rollout_episodes(exact_moves, self.action_fn(params), key, count, env.horizon)
+        return rollout.rollout_episodes(env.exact_moves(), self.action_fn(params), key, count, env.horizon)
 
     def generate_pair(self, expert_flow: Any, nominal_flow: Any, env, key: jax.Array, count: int):
         """`generate` for the expert and the nominal flow, with the two halves of `key`."""

@@ -18,14 +18,15 @@ an [axes] (an included axis over a field this spec fixes is dropped).
 A cell starts from its method's config on its env (`presets.preset` on a continuous task, at the
 cell's `env.noise_std` and `env.noise_mode`; the method's defaults on a tabular one), then takes
 every field of the cell. Cells whose configs differ only in numbers (`lanes.signature`: seeds,
-demonstrations, the Gridworld's p_s, a MuJoCo task's sigma, the solver's dynamic numbers) form a
-group that trains as one compiled program, its cells x seeds vmapped (`lanes.run_lanes`, in
-DIR/groups/<group>/); a group of one cell runs as `uaicrl train` does. Groups run one after the
-other on this machine; each cell's results land in DIR/cells/<cell>/ as `uaicrl train` writes a
-run. A finished group is skipped, a started one resumed; a lock per group (DIR/locks/) keeps a
-second launcher off the group the first is running. A cell stopped early (`loop.max_seconds`,
-SIGTERM) is partial: the sweep exits with PARTIAL_EXIT (a SIGTERM also stops it launching more
-groups) and the next `uaicrl sweep` continues it. DIR/results.csv has one row per cell and seed.
+demonstrations, the Gridworld's p_s and its map, a MuJoCo task's sigma, the solver's dynamic
+numbers) form a group that trains as one compiled program per array layout (maps of one size),
+its cells x seeds vmapped (`lanes.run_lanes`, in DIR/groups/<group>/); a group of one cell runs
+as `uaicrl train` does. Groups run one after the other on this machine; each cell's results land
+in DIR/cells/<cell>/ as `uaicrl train` writes a run. A finished group is skipped, a started one
+resumed; a lock per group (DIR/locks/) keeps a second launcher off the group the first is running.
+A cell stopped early (`loop.max_seconds`, SIGTERM) is partial: the sweep exits with PARTIAL_EXIT (a
+SIGTERM also stops it launching more groups) and the next `uaicrl sweep` continues it.
+DIR/results.csv has one row per cell and seed.
 """
 
 from __future__ import annotations
