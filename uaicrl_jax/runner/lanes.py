@@ -2,8 +2,8 @@
 
 Two runs share a program when their `signature`s agree: the resolved config without `LANE_FIELDS`
 and without the env's lane options (`envs.Entry.lane_options`, e.g. the Gridworld's `random_rate`
-and map, a MuJoCo task's `noise_std`). Every (run, seed) is then one lane of a vmapped axis that carries its
-own seed key, dynamic parameters (`icrl.DynamicParams`), demonstrations, env numbers
+and map, a MuJoCo task's `noise_std`). Every (run, seed) is then one lane of a vmapped axis that
+carries its own seed key, dynamic parameters (`icrl.DynamicParams`), demonstrations, env numbers
 (`envs.core.lane_values`) and what the program holds of the demonstrations (continuous FTG's
 expert trajectories); runs whose arrays differ in shape split (`layout_key`). The lanes train in
 one folder (checkpoints, metrics of every lane, timing; resumable as a run is); then every lane is
