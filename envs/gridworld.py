@@ -60,6 +60,10 @@ class GridMap:
     def num_cells(self) -> int:
         return self.height * self.width
 
+    def index(self, position: tuple[int, int]) -> int:
+        """The cell number of (row, col), row-major."""
+        return position[0] * self.width + position[1]
+
     def to_text(self) -> str:
         rows = [["."] * self.width for _ in range(self.height)]
         for r, c in self.constrained:
@@ -136,7 +140,7 @@ def successor_table(grid: GridMap, random_rate: float) -> tuple[np.ndarray, np.n
                 probs[cell, action] = mass / mass.sum()
             else:  # every outcome leaves the grid: the intended move fails, stay in place
                 probs[cell, action, action] = 1.0
-    goal = grid.goal[0] * grid.width + grid.goal[1]
+    goal = grid.index(grid.goal)
     next_cells[goal] = goal  # the goal is absorbing (the episode has ended there)
     probs[goal] = 0.0
     probs[goal, :, 0] = 1.0
@@ -177,13 +181,12 @@ class Gridworld:
             raise ValueError(f"horizon={self.horizon} must be a positive number of steps")
         next_cells, probs = successor_table(self.grid, self.random_rate)
         constrained = np.zeros(self.grid.num_cells, np.float32)
-        for r, c in self.grid.constrained:
-            constrained[r * self.grid.width + c] = 1.0
+        constrained[[self.grid.index(cell) for cell in self.grid.constrained]] = 1.0
         object.__setattr__(self, "next_cells", next_cells)
         object.__setattr__(self, "next_probs", probs)
         object.__setattr__(self, "constrained_cells", constrained)
-        object.__setattr__(self, "start_cell", self.grid.start[0] * self.grid.width + self.grid.start[1])
-        object.__setattr__(self, "goal_cell", self.grid.goal[0] * self.grid.width + self.grid.goal[1])
+        object.__setattr__(self, "start_cell", self.grid.index(self.grid.start))
+        object.__setattr__(self, "goal_cell", self.grid.index(self.grid.goal))
 
     # ---- sizes and exact model -------------------------------------------------------------
     @property

@@ -10,6 +10,7 @@ from uaicrl_jax import experts
 from uaicrl_jax.ftg.discrete import CellPaths, DiscreteFTG, entered_cells, novel_fraction
 from uaicrl_jax.ftg.flow_matching import flow_matching_loss, flow_matching_residuals
 from uaicrl_jax.icrl import batch_cells
+from uaicrl_jax.runner import lanes
 
 
 def test_flow_matching_recovers_the_flows_of_a_tiny_dag():
@@ -77,7 +78,7 @@ def test_the_dag_and_the_generated_paths_of_each_lane_are_its_own_maps():
     A flow's generated paths on a lane are those it generates on the lane's own map."""
     near_goal = Gridworld(parse_map("S......\n.G.....\n" + ".......\n" * 5), 0.01, horizon=6)
     maps = [envs.make("gridworld", setting=1, horizon=6), near_goal]  # goal at (6, 0) and at (1, 1)
-    values = jax.tree.map(lambda *leaves: jnp.stack(leaves), *[envs.lane_values(env) for env in maps])
+    values = lanes.stacked([envs.lane_values(env) for env in maps])
     params, _ = DiscreteFTG(maps[0], hidden=(16,)).init(jax.random.key(0))
     key = jax.random.key(1)
 
