@@ -15,6 +15,7 @@ from typing import Any, Callable
 
 from envs.core import ConstrainedEnv, ContinuousEnv, State, TabularEnv, lane_values, on_lane
 from envs.gridworld import GridMap, Gridworld, MapError, make_gridworld, parse_map
+from envs.highway import Highway
 from envs.mujoco_options import BACKENDS, IMPLS, LINE_SEARCHES, MUJOCO_TASKS, SOLVER_LOOPS, mujoco_options
 from envs.point_ledge import PointLedge
 from envs.point_wall import PointWall
@@ -71,12 +72,23 @@ def point_ledge_options(section: Any) -> dict[str, Any]:
     return {"noise_std": section.noise_std} | horizon
 
 
+def highway_options(section: Any) -> dict[str, Any]:
+    """highway's options: its action-noise sigma, constraints and, if given, its episode length."""
+    if section.noise_mode != "gaussian":
+        raise ValueError(f"env.noise_mode={section.noise_mode!r}: highway's action noise is gaussian only")
+    horizon = {} if section.time_limit is None else {"horizon": section.time_limit}
+    return {"noise_std": section.noise_std, "constraints": section.constraints} | horizon
+
+
 @dataclasses.dataclass(frozen=True)
 class Entry:
     factory: Callable[..., ConstrainedEnv]
     kind: str  # one of KINDS: which solver family runs the task
     options: Callable[[Any], dict[str, Any]]  # a run's env section -> the factory's keyword options
     lane_options: tuple[str, ...] = ()  # env-section fields that change only the env's `lane_fields`
+    # a task of several constraints: (env, observations (..., obs)) -> {constraint: (...) cost}, each
+    # reported apart (violation_rate_<constraint>) beside the true cost's violation rate
+    cost_parts: Callable[[Any, Any], dict[str, Any]] | None = None
 
 
 def _make_mujoco(name: str) -> Callable[..., Any]:
@@ -97,6 +109,7 @@ _REGISTRY: dict[str, Entry] = {
     "gridworld": Entry(make_gridworld, "tabular", gridworld_options, lane_options=GRIDWORLD_LANE_OPTIONS),
     "point-wall": Entry(PointWall, "continuous", no_options),
     "point-ledge": Entry(PointLedge, "continuous", point_ledge_options, lane_options=("noise_std",)),
+    "highway": Entry(Highway, "continuous", highway_options, lane_options=("noise_std",), cost_parts=Highway.costs),
 } | {
     name: Entry(_make_mujoco(name), "continuous", mujoco_options, lane_options=("noise_std",)) for name in MUJOCO_TASKS
 }
@@ -108,16 +121,19 @@ def register(
     kind: str = "continuous",
     options: Callable[[Any], dict[str, Any]] = no_options,
     lane_options: tuple[str, ...] = (),
+    cost_parts: Callable[[Any, Any], dict[str, Any]] | None = None,
 ) -> None:
     """Add task `name`: `factory(**options(env_section))` builds it, a `ContinuousEnv` (kind
     "continuous") or a `TabularEnv` (kind "tabular") whose `name` is `name`. `lane_options` are the
     env-section fields that change only the attributes its class lists in `lane_fields` (numbers
-    that lanes of one compiled program may hold apart: `uaicrl sweep`)."""
+    that lanes of one compiled program may hold apart: `uaicrl sweep`). A continuous task of several
+    constraints gives `cost_parts(env, observations)`: each constraint's cost of the states reached,
+    whose violation rates the evaluation reports apart."""
     if kind not in KINDS:
         raise ValueError(f"kind={kind!r} is not one of {', '.join(KINDS)}")
     if name in _REGISTRY:
         raise ValueError(f"environment {name!r} is already registered")
-    _REGISTRY[name] = Entry(factory, kind, options, tuple(lane_options))
+    _REGISTRY[name] = Entry(factory, kind, options, tuple(lane_options), cost_parts)
 
 
 def names() -> list[str]:
@@ -164,6 +180,7 @@ __all__ = [
     "ContinuousEnv",
     "GridMap",
     "Gridworld",
+    "Highway",
     "MapError",
     "State",
     "TabularEnv",

@@ -23,6 +23,8 @@ def pytest_configure(config):
         return
     config.jax_cache_dir = tempfile.mkdtemp(prefix="uaicrl-test-xla-cache-")
     os.environ["JAX_COMPILATION_CACHE_DIR"] = config.jax_cache_dir
+    # every compile, not only those over JAX's default 1 s: the tests rebuild many small programs
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 
 def pytest_unconfigure(config):

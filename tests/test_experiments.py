@@ -38,6 +38,8 @@ PLANS = [
     ("ledge_resolve_defaults", 3, 3),
     ("ledge_resolve_epistemic", 2, 2),
     ("lanes_halfcheetah", 3, 1),
+    ("highway", 21, 7),
+    ("highway_distance", 7, 7),
 ]
 
 

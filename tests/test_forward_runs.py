@@ -168,6 +168,7 @@ TABLE_B1 = {
     "blocked-walker": (1e-4, 0.02, 0.9, 0.9, 0.1, 0.05, 0.95),
     "blocked-swimmer": (3e-4, 0.01, 0.9, 0.95, 1.0, 0.01, 0.95),
     "biased-pendulum": (1e-4, 0.02, 0.9, 0.9, 0.1, 0.05, 0.25),
+    "highway": (5e-4, 0.01, 0.95, 0.95, 1.0, 0.01, 0.25),  # no Table B.1 column: the ICRL benchmark's HighD PPO-Lag
 }
 
 

@@ -10,6 +10,7 @@ import json
 import numpy as np
 import pytest
 
+from envs import MUJOCO_TASKS
 from uaicrl_jax.presets import ICRL_LOOP, icrl_preset
 from uaicrl_jax.runner.cli import main
 
@@ -178,7 +179,8 @@ def test_a_missing_expert_file_is_refused_in_one_sentence(tmp_path, capsys):
 def test_icrl_presets_carry_the_authors_loop_and_table_b1(task):
     config = icrl_preset("uaicrl", task, 0.1)
     iterations, updates, episodes, hidden, lr, beta, backward = ICRL_LOOP[task]
-    assert config.loop.iterations * config.loop.forward_updates * 10240 >= 5e6
+    authors_steps = 150 * 5000 if task == "highway" else 5e6  # HighD: 150 iterations x 5,000 steps
+    assert config.loop.iterations * config.loop.forward_updates * 10240 >= authors_steps
     assert config.constraint.backward_iters == backward and config.expert.episodes == episodes
     assert config.ppo.num_envs == 512 and config.ppo.rollout_steps == 20
 
@@ -238,8 +240,11 @@ TINY_UAICRL = ["--method", "uaicrl", "--seeds", "1", "--iterations", "2", *TINY_
                "--set", "env.time_limit=40"]  # fmt: skip
 
 
+MUJOCO_PRESETS = [task for task in ICRL_LOOP if task in MUJOCO_TASKS]  # the highway's run: tests/test_highway.py
+
+
 @pytest.mark.parametrize(
-    "task", [pytest.param(t, marks=pytest.mark.slow) if t in LOWERED_ONLY else t for t in ICRL_LOOP]
+    "task", [pytest.param(t, marks=pytest.mark.slow) if t in LOWERED_ONLY else t for t in MUJOCO_PRESETS]
 )
 def test_uaicrl_runs_on_each_mujoco_task(task, tmp_path):
     """UAICRL, the method that uses every part (DLPO, MC-dropout constraint, continuous FTG), for two

@@ -20,6 +20,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+import envs
 from uaicrl_jax import experts, metrics, ppo_lag
 from uaicrl_jax.constraints import ConstraintBatch
 from uaicrl_jax.ftg.continuous import ContinuousFTG, Trajectories, from_transitions
@@ -194,7 +195,9 @@ class ContinuousProgram(AlgorithmOne):
         constraint, and the episode's total true cost."""
         act = ppo_lag.act_deterministic(self.env, self.ppo, state.solver)
         traj = rollout_episodes(self.env, act, key, episodes, self.env.horizon)
-        return metrics.per_episode(traj) | {"episode_cost": jnp.sum(traj.cost, axis=-1)}
+        parts = envs.entry(self.env.name).cost_parts
+        apart = metrics.part_violations(parts(self.env, traj.next_obs), traj.valid) if parts else {}
+        return metrics.per_episode(traj) | {"episode_cost": jnp.sum(traj.cost, axis=-1)} | apart
 
 
 def solver_config(config, method: Method) -> PPOConfig:

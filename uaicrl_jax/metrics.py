@@ -33,6 +33,12 @@ def per_episode(traj: Transition) -> dict[str, jax.Array]:
     }
 
 
+def part_violations(parts: dict[str, jax.Array], valid: jax.Array) -> dict[str, jax.Array]:
+    """(E,) violation_rate_<name>: whether each episode of (E, T) steps paid constraint `name`'s
+    (E, T) cost on a step it took (a task of several constraints reports each apart)."""
+    return {f"violation_rate_{name}": jnp.max(cost * valid, axis=-1) for name, cost in parts.items()}
+
+
 def summarize(traj: Transition, prefix: str = "") -> dict[str, jax.Array]:
     """Means over the episodes of a batch."""
     return {prefix + name: jnp.mean(value) for name, value in per_episode(traj).items()}

@@ -39,6 +39,12 @@ TASK_VALUES: dict[str, dict] = {
     "biased-pendulum": dict(learning_rate=1e-4, target_kl=0.02, gae_lambda=0.9, cost_gae_lambda=0.9,
                             multiplier_init=0.1, multiplier_lr=0.05, risk_level=0.25,
                             clip=0.4, epochs=20, updates=800 * 2),
+    # highway (no Table B.1 column): the ICRL benchmark's HighD PPO-Lag config (lr 5e-4, 2000 iterations
+    # x 5,000 steps), DLPO's risk level ours (HalfCheetah's and the Pendulum's 0.25); gamma 0.99 per
+    # 0.04 s step there is 0.99^2.5 per 0.1 s step here: the same discount per second
+    "highway": dict(learning_rate=5e-4, target_kl=0.01, gae_lambda=0.95, cost_gae_lambda=0.95,
+                    multiplier_init=1.0, multiplier_lr=0.01, risk_level=0.25,
+                    clip=0.2, epochs=10, updates=1000, gamma=0.975, cost_gamma=0.975),
 }  # fmt: skip
 EVAL_EPISODES = {"biased-pendulum": 50}  # authors' n_eval_episodes; 10 elsewhere
 
@@ -57,9 +63,8 @@ def task_ppo(task: str) -> PPOConfig:
     return PPOConfig(
         num_envs=512, rollout_steps=20, minibatches=32,  # ours: 10,240 samples per update, as the authors'
         policy_hidden=(64, 64), critic_hidden=(64, 64), cost_critic_hidden=(256, 256),  # Table B.1
-        num_quantiles=64, gamma=0.99, cost_gamma=0.99,  # Table B.1
-        budget=1e-8,  # the paper's epsilon (App. B.3); the authors' code uses 0
-        **values,
+        num_quantiles=64, budget=1e-8,  # Table B.1; the paper's epsilon (App. B.3), the authors' code uses 0
+        **({"gamma": 0.99, "cost_gamma": 0.99} | values),  # Table B.1's gamma unless the task gives one
     )  # fmt: skip
 
 
@@ -112,6 +117,7 @@ ICRL_LOOP: dict[str, tuple] = {
     "blocked-walker": (40, 20, 50, (64, 64), 0.001, 0.6, 5),
     "blocked-swimmer": (130, 5, 50, (20,), 0.001, 0.6, 5),
     "biased-pendulum": (300, 2, 50, (20,), 0.001, 0.6, 5),
+    "highway": (150, 1, 100, (20,), 0.005, 0.5, 10),  # the benchmark's HighD ICRL: 150 x 5,000 steps
 }
 
 

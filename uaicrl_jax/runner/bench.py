@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs.mujoco_tasks import uniform_actions
+from uaicrl_jax.config import EnvConfig
 from uaicrl_jax.runner.train import package_versions
 
 BENCH_PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax")
@@ -108,18 +109,22 @@ def bench_env(
     for label, value in (("--num-envs", num_envs), ("--seeds", seeds), ("--steps", steps), ("--repeats", repeats)):
         if value < 1:
             raise ValueError(f"{label} {value} must be at least 1")
-    if name not in envs.MUJOCO_TASKS:
-        raise ValueError(f"bench env measures the MuJoCo tasks ({', '.join(envs.MUJOCO_TASKS)}), not {name!r}")
-    env = envs.make(
-        name,
-        noise_std=noise_std,
-        noise_mode=noise_mode,
-        physics=physics,
-        solver_loop=solver_loop,
-        line_search=line_search,
-        impl=impl,
-        worlds=seeds * num_envs,
-    )
+    if envs.kind(name) != "continuous":
+        continuous = [task for task in envs.names() if envs.kind(task) == "continuous"]
+        raise ValueError(f"bench env measures the continuous tasks ({', '.join(continuous)}), not {name!r}")
+    if name in envs.MUJOCO_TASKS:
+        env = envs.make(
+            name,
+            noise_std=noise_std,
+            noise_mode=noise_mode,
+            physics=physics,
+            solver_loop=solver_loop,
+            line_search=line_search,
+            impl=impl,
+            worlds=seeds * num_envs,
+        )
+    else:  # its options from a run's env section, as `uaicrl train` makes it
+        env = envs.make(name, **envs.options_for(EnvConfig(name=name, noise_std=noise_std, noise_mode=noise_mode)))
     low, high = env.action_low, env.action_high
     result = {
         "env": name,

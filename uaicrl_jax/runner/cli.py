@@ -21,7 +21,8 @@ from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, assign, from_di
 from uaicrl_jax.presets import icrl_preset, preset
 from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
 
-EXPERT_EPISODES = {"blocked-halfcheetah": 10}  # Table B.1: 10 HalfCheetah, 50 other MuJoCo tasks
+# Table B.1: 10 HalfCheetah, 50 the other MuJoCo tasks; the authors' HighD configs: 100
+EXPERT_EPISODES = {"blocked-halfcheetah": 10, "highway": 100}
 
 FORWARD_METHODS = tuple(name for name in METHODS if not methods.METHODS[name].learns_cost)
 ICRL_METHODS = tuple(name for name in METHODS if methods.METHODS[name].learns_cost)
@@ -115,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = commands.add_parser("bench", help="measure throughput").add_subparsers(dest="target", required=True)
     bench_env = bench.add_parser("env", help="random-action rollout throughput of a MuJoCo task")
-    bench_env.add_argument("--env", required=True, help="a MuJoCo task, e.g. blocked-halfcheetah")
+    bench_env.add_argument("--env", required=True, help="a continuous task, e.g. blocked-halfcheetah or highway")
     bench_env.add_argument("--num-envs", type=int, default=1024, help="parallel environments per seed (1024)")
     bench_env.add_argument("--seeds", type=int, default=1, help="seeds, an outer vmap axis (default: 1)")
     bench_env.add_argument("--steps", type=int, default=1000, help="steps per timed run (default: 1000)")

@@ -118,9 +118,11 @@ def upper_tail_mean(values: np.ndarray, level: float) -> float:
 
 
 def episode_means(per_episode: dict, seed_index: int, level: float) -> dict[str, float]:
-    """One seed's means of the per-episode metrics (seeds first, then episodes); on a continuous task
-    also the episode cost's mean and its CVaR at `level`."""
-    row = {name: float(per_episode[name][seed_index].mean()) for name in SUMMARY_METRICS}
+    """One seed's means of the per-episode metrics (seeds first, then episodes), with each constraint's
+    violation rate on a task of several; on a continuous task also the episode cost's mean and its
+    CVaR at `level`."""
+    parts = sorted(name for name in per_episode if name.startswith("violation_rate_"))
+    row = {name: float(per_episode[name][seed_index].mean()) for name in (*SUMMARY_METRICS, *parts)}
     if "episode_cost" in per_episode:
         cost = per_episode["episode_cost"][seed_index]
         row |= {"episode_cost": float(cost.mean()), "episode_cost_cvar": upper_tail_mean(cost, level)}
