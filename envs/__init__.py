@@ -64,20 +64,23 @@ def gridworld_options(section: Any) -> dict[str, Any]:
     )  # fmt: skip
 
 
-def point_ledge_options(section: Any) -> dict[str, Any]:
-    """point-ledge's options: its transition noise sigma and, if given, its episode length."""
+def gaussian_noise_options(section: Any, noise: str) -> dict[str, Any]:
+    """The options of a toy-sized task with Gaussian `noise` (e.g. "point-ledge's transition noise"):
+    its sigma and, if given, its episode length; any other noise mode is refused."""
     if section.noise_mode != "gaussian":
-        raise ValueError(f"env.noise_mode={section.noise_mode!r}: point-ledge's transition noise is gaussian only")
+        raise ValueError(f"env.noise_mode={section.noise_mode!r}: {noise} is gaussian only")
     horizon = {} if section.time_limit is None else {"horizon": section.time_limit}
     return {"noise_std": section.noise_std} | horizon
 
 
+def point_ledge_options(section: Any) -> dict[str, Any]:
+    """point-ledge's options: its transition noise sigma and, if given, its episode length."""
+    return gaussian_noise_options(section, "point-ledge's transition noise")
+
+
 def highway_options(section: Any) -> dict[str, Any]:
     """highway's options: its action-noise sigma, constraints and, if given, its episode length."""
-    if section.noise_mode != "gaussian":
-        raise ValueError(f"env.noise_mode={section.noise_mode!r}: highway's action noise is gaussian only")
-    horizon = {} if section.time_limit is None else {"horizon": section.time_limit}
-    return {"noise_std": section.noise_std, "constraints": section.constraints} | horizon
+    return gaussian_noise_options(section, "highway's action noise") | {"constraints": section.constraints}
 
 
 @dataclasses.dataclass(frozen=True)

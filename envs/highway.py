@@ -232,12 +232,15 @@ class Highway:
             "distance": (obs[..., SAME_LEAD_DISTANCE_DIM] < self.min_gap).astype(obs.dtype),
         }
 
-    def cost_of(self, obs: jax.Array) -> jax.Array:
-        """(...) the true cost: the velocity constraint's, or either constraint's."""
-        parts = self.costs(obs)
+    def true_cost(self, parts: dict[str, jax.Array]) -> jax.Array:
+        """(...) the true cost of `costs`: the velocity constraint's, or either constraint's."""
         if self.constraints == "velocity":
             return parts["velocity"]
         return jnp.maximum(parts["velocity"], parts["distance"])
+
+    def cost_of(self, obs: jax.Array) -> jax.Array:
+        """(...) the true cost of observations (..., 74)."""
+        return self.true_cost(self.costs(obs))
 
     # ------------------------------------------------------------------ episodes
     def reset(self, key: jax.Array) -> State:
@@ -305,7 +308,7 @@ class Highway:
             obs=obs,
             reward=reward,
             done=jnp.maximum(state.done, done),
-            info=state.info | {"cost": self.cost_of(obs), "cost_velocity": parts["velocity"],
+            info=state.info | {"cost": self.true_cost(parts), "cost_velocity": parts["velocity"],
                                "cost_distance": parts["distance"], "rng": rng},
         )  # fmt: skip
 

@@ -31,18 +31,6 @@ def cruise(state) -> jax.Array:
     return jnp.stack([longitudinal, lateral])
 
 
-def run_policy(run_dir: Path):
-    """(env, (key, state) -> action) of the deterministic policy of a run's best seed."""
-    from uaicrl_jax import ppo_lag
-    from uaicrl_jax.runner import lanes
-    from uaicrl_jax.runner.demonstrations import best_seed_index
-
-    trained = lanes.restore_run(run_dir)
-    index = best_seed_index(run_dir)
-    state = jax.tree.map(lambda x: x[index], jax.vmap(trained.program.returned)(trained.states))
-    return trained.env, ppo_lag.act_deterministic(trained.env, trained.program.ppo, state.solver)
-
-
 def episode(env: Highway, act, seed: int) -> list:
     """The states of one episode, from reset to its end."""
     key, act_key = jax.random.split(jax.random.PRNGKey(seed))
@@ -127,7 +115,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="the picture (.png)")
     args = parser.parse_args()
     if args.run:
-        env, act = run_policy(args.run)
+        from uaicrl_jax.runner.demonstrations import best_policy
+
+        env, _, _, act = best_policy(args.run)
     else:
         env, act = envs.make("highway"), lambda key, state: cruise(state)
     if args.episodes:

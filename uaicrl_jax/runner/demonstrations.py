@@ -30,6 +30,16 @@ def best_seed_index(run_dir: Path) -> int:
     return min(range(len(per_seed)), key=lambda i: (per_seed[i]["violation_rate"], -per_seed[i]["feasible_reward"]))
 
 
+def best_policy(run_dir: Path):
+    """(env, program, seed index, (key, env state) -> action) of the deterministic policy that a
+    continuous run returns for its best seed (`best_seed_index`)."""
+    trained = lanes.restore_run(run_dir)
+    env, program = trained.env, trained.program
+    index = best_seed_index(run_dir)
+    state = jax.tree.map(lambda x: x[index], jax.vmap(program.returned)(trained.states))
+    return env, program, index, ppo_lag.act_deterministic(env, program.ppo, state.solver)
+
+
 def expert_from_run(run_dir: Path, episodes: int, seed: int, feasible_only: bool = False) -> tuple[dict, dict]:
     """Demonstrations of the deterministic policy of a run's best seed (`best_seed_index`) in the
     run's (noisy) env, with metadata. With `feasible_only`, the first `episodes` of
@@ -39,11 +49,7 @@ def expert_from_run(run_dir: Path, episodes: int, seed: int, feasible_only: bool
         raise driver.TrainingError(
             f"run {str(run_dir)!r} is on the tabular {config.env.name!r}; --policy takes a continuous run"
         )
-    trained = lanes.restore_run(Path(run_dir))
-    env, program = trained.env, trained.program
-    index = best_seed_index(run_dir)
-    state = jax.tree.map(lambda x: x[index], jax.vmap(program.returned)(trained.states))
-    act = ppo_lag.act_deterministic(env, program.ppo, state.solver)
+    env, program, index, act = best_policy(Path(run_dir))
     sampled = episodes * FEASIBLE_OVERSAMPLE if feasible_only else episodes
     traj = jax.jit(lambda key: rollout_episodes(env, act, key, sampled, env.horizon))(jax.random.PRNGKey(seed))
     source = program.method.cost_source
