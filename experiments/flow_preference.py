@@ -13,12 +13,18 @@ file's `sampled_violation_rate`).
 
     python -m experiments.flow_preference --steps 400 2000
     python -m experiments.flow_preference --env biased-pendulum --expert experts/biased-pendulum-0.1.npz
+    python -m experiments.flow_preference --env highway --expert experts/highway-0.1.npz --candidates 100 250 1000
+
+With `--candidates K ...`: two fitting seeds; for each, the effective sample size of the flow's
+weights over uniform actions at the data's states (as a share of the draws; K candidates are worth
+about K times it) and, per K, the generated episodes' violation rate, reward and length.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -88,9 +94,9 @@ def uniform_distance(key: jax.Array, episodes: int = 64) -> float:
     return controller_distance(rollout_episodes(ENV, act, key, episodes, ENV.horizon))
 
 
-def expert_flow_violation(task: str, path: str, seeds: int = 3, episodes: int = 100) -> tuple[list[float], dict]:
-    """Violation rates of `episodes` episodes of the expert flow that a UAICRL run on `task` fits
-    before its loop, one per fitting seed, and the expert file's metadata."""
+def fitted_expert_flows(task: str, path: str, seeds: int):
+    """The expert flow that a UAICRL run on `task` fits before its loop, for fitting seeds 0..seeds-1:
+    (the run's ContinuousFTG, [its parameters per seed], the env, the demonstrations, the file's metadata)."""
     from uaicrl_jax import experts, programs
     from uaicrl_jax.config import method_config
     from uaicrl_jax.presets import icrl_preset
@@ -102,9 +108,52 @@ def expert_flow_violation(task: str, path: str, seeds: int = 3, episodes: int = 
     program = programs.build(config, env).with_expert(arrays)
     ftg, data = program.ftg, program.expert_trajectories
     fit = jax.jit(lambda k: ftg.fit(*ftg.init(k), data, program.expert_steps, jax.random.fold_in(k, 1))[0])
+    return ftg, [fit(jax.random.PRNGKey(seed)) for seed in range(seeds)], env, data, meta
+
+
+def expert_flow_violation(task: str, path: str, seeds: int = 3, episodes: int = 100) -> tuple[list[float], dict]:
+    """Violation rates of `episodes` episodes of the expert flow that a UAICRL run on `task` fits
+    before its loop, one per fitting seed, and the expert file's metadata."""
+    ftg, flows, env, _, meta = fitted_expert_flows(task, path, seeds)
     generate = jax.jit(lambda params, k: ftg.generate(params, env, k, episodes))
-    made = [generate(fit(jax.random.PRNGKey(seed)), jax.random.PRNGKey(100 + seed)) for seed in range(seeds)]
+    made = [generate(params, jax.random.PRNGKey(100 + seed)) for seed, params in enumerate(flows)]
     return [float(metrics.summarize(traj)["violation_rate"]) for traj in made], meta
+
+
+def effective_share(
+    ftg: ContinuousFTG, params, data: Trajectories, key: jax.Array, states: int = 200, draws: int = 20_000
+) -> float:
+    """Kish's effective sample size of the flow weights F(s, a) of `draws` uniform actions, as a share
+    of `draws`, averaged over `states` of the data's states: K candidates are worth about K times it."""
+    flat = data.obs[data.mask > 0]
+    chosen = flat[jax.random.choice(key, flat.shape[0], (states,), replace=False)]
+
+    def share(state_key, state):
+        actions = ftg.uniform_actions(state_key, (draws,))
+        log_w = ftg.log_flow(params, jnp.broadcast_to(state, (draws, ftg.obs_size)), actions)
+        return jnp.exp(2 * jax.nn.logsumexp(log_w) - jax.nn.logsumexp(2 * log_w)) / draws
+
+    shares = jax.lax.map(lambda pair: share(*pair), (jax.random.split(key, states), chosen))
+    return float(jnp.mean(shares))
+
+
+def candidate_counts(task: str, path: str, counts: list[int], seeds: int = 2, episodes: int = 100) -> list[dict]:
+    """Per fitting seed of the expert flow, its `effective_share` and, per K in `counts`, the
+    violation rate, reward and length of `episodes` generated episodes picking from K candidates
+    (the same keys for every K)."""
+    ftg, flows, env, data, _ = fitted_expert_flows(task, path, seeds)
+    rows = []
+    for seed, params in enumerate(flows):
+        row = {"seed": seed, "effective_share": effective_share(ftg, params, data, jax.random.PRNGKey(200 + seed))}
+        for count in counts:
+            picker = dataclasses.replace(ftg, candidates=count)
+            made = jax.jit(functools.partial(picker.generate, env=env, count=episodes))(
+                params, key=jax.random.PRNGKey(100 + seed)
+            )
+            summary = metrics.summarize(made)
+            row[count] = {name: float(summary[name]) for name in ("violation_rate", "reward", "length")}
+        rows.append(row)
+    return rows
 
 
 def main() -> None:
@@ -112,7 +161,17 @@ def main() -> None:
     parser.add_argument("--steps", type=int, nargs="*", default=[400, 2000])
     parser.add_argument("--env", help="with --expert: a continuous task")
     parser.add_argument("--expert", help="an expert file of `uaicrl expert` for --env")
+    parser.add_argument("--candidates", type=int, nargs="*", help="with --expert: K values to compare")
     args = parser.parse_args()
+    if args.expert and args.candidates:
+        for row in candidate_counts(args.env, args.expert, args.candidates):
+            print(f"{args.env} fitting seed {row['seed']}: effective share of uniform draws "
+                  f"{row['effective_share']:.3f}")  # fmt: skip
+            for count in args.candidates:
+                r = row[count]
+                print(f"  K {count:6d}: generated violation rate {r['violation_rate']:.3f}, reward "
+                      f"{r['reward']:.1f}, length {r['length']:.1f}")  # fmt: skip
+        return
     if args.expert:
         rates, meta = expert_flow_violation(args.env, args.expert)
         print(f"{args.env}: expert flow's generated episodes violate in {', '.join(f'{r:.2f}' for r in rates)} "

@@ -80,6 +80,21 @@ def test_standardised_inputs_and_clipped_actions():
     np.testing.assert_allclose(ftg.clip(jnp.array([[5.4], [-2.0], [0.3]])), [[1.0], [-1.0], [0.3]])
 
 
+def test_flows_at_a_state_equal_the_flow_of_each_state_action_pair():
+    """`log_flows_at` (the first layer's state product computed once per state) is `log_flow` on the
+    broadcast pairs: for one state and K actions, and for a (2, 3) batch of states with 5 actions each."""
+    ftg = dataclasses.replace(TOY_FTG, obs_size=3, action_low=(-1.0, -2.0), action_high=(1.0, 2.0), hidden=(8, 6, 4))
+    ftg = ftg.standardised_by(jax.random.normal(jax.random.PRNGKey(1), (9, 3)) * 4.0 + 2.0, jnp.ones(9))
+    params, _ = ftg.init(jax.random.PRNGKey(0))
+    for states, actions in [((3,), (7, 2)), ((2, 3, 3), (2, 3, 5, 2))]:
+        obs = jax.random.normal(jax.random.PRNGKey(2), states)
+        action = ftg.uniform_actions(jax.random.PRNGKey(3), actions[:-1])
+        broadcast = jnp.broadcast_to(obs[..., None, :], (*actions[:-1], 3))
+        np.testing.assert_allclose(
+            ftg.log_flows_at(params, obs, action), ftg.log_flow(params, broadcast, action), rtol=1e-5, atol=1e-5
+        )
+
+
 def test_a_minibatch_holds_distinct_trajectories_and_zero_means_all(fitted):
     ftg, data, *_ = fitted
     batch = ftg.minibatch(data, jax.random.PRNGKey(5))

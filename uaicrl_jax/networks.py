@@ -22,6 +22,18 @@ class MLP(nn.Module):
         return nn.Dense(self.out)(x)
 
 
+def mlp_apply_split(params: dict, shared: jax.Array, varying: jax.Array) -> jax.Array:
+    """(..., K, out) `MLP` outputs at the inputs concat(shared, varying[..., k, :]) for shared (..., D)
+    and varying (..., K, A): `MLP.apply` on the broadcast inputs, with the first layer's product for
+    `shared` computed once instead of K times."""
+    layers = [params["params"][f"Dense_{i}"] for i in range(len(params["params"]))]
+    kernel, size = layers[0]["kernel"], shared.shape[-1]
+    x = (shared @ kernel[:size] + layers[0]["bias"])[..., None, :] + varying @ kernel[size:]
+    for layer in layers[1:]:
+        x = nn.relu(x) @ layer["kernel"] + layer["bias"]
+    return x
+
+
 class DropoutMLP(nn.Module):
     """ReLU MLP with dropout after every hidden layer; one mask per call, shared by the whole batch.
 

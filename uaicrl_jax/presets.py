@@ -111,6 +111,10 @@ def preset(
 # (ICRL iterations, PPO updates per iteration = forward_timesteps / 10,240, expert = nominal episodes
 # per iteration, constraint net, its learning rate, regulariser beta, backward iterations).
 GENERATED_WEIGHT = {"blocked-halfcheetah": 0.1, "blocked-ant": 0.1}  # authors' g at sigma 0.1; 0.01 elsewhere
+# K, the candidate actions per generated step: the authors' 1000 on the MuJoCo tasks; on highway (no
+# authors' FTG config, a 2-D action) 250, whose generated episodes measured as K = 1000's
+# (docs/highway.md, "FTG's candidate actions")
+FTG_CANDIDATES = {"highway": 250}
 ICRL_LOOP: dict[str, tuple] = {
     "blocked-halfcheetah": (50, 20, 10, (20,), 0.05, 0.5, 10),
     "blocked-ant": (30, 20, 50, (40, 40), 0.005, 0.6, 5),
@@ -174,11 +178,12 @@ def with_task_preset(config: TrainConfig, task: str, noise_std: float) -> TrainC
             config.constraint, hidden=tuple(hidden), learning_rate=lr, reg_coeff=beta, backward_iters=backward,
             lr_decay=0.9, use_action=True,
         ),
-        # FTG: Table B.1's flow net and rate, M = 50; the authors' K = 1000, lambda = M + 1 and g;
+        # FTG: Table B.1's flow net and rate, M = 50; K per FTG_CANDIDATES; the authors' lambda = M + 1 and g;
         # ours: F_e fitted for 1000 steps before the loop, F_hat for 100 per iteration, each step on
         # Alg. 3's minibatch of 2 trajectories, and as many generated episodes per flow as nominal ones.
         ftg=replace(
-            config.ftg, hidden=(256, 256), learning_rate=0.0003, sampled_actions=50, candidates=1000,
+            config.ftg, hidden=(256, 256), learning_rate=0.0003, sampled_actions=50,
+            candidates=FTG_CANDIDATES.get(task, 1000),
             reward_scale=51.0, eps=1.0, generated=episodes, batch_trajectories=2,
             generated_weight=GENERATED_WEIGHT.get(task, 0.01), expert_steps=1000, nominal_steps=100,
         ),

@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from uaicrl_jax.networks import MLP
+from uaicrl_jax.networks import MLP, mlp_apply_split
 from uaicrl_jax.rollout import Transition, rollout_episodes
 
 
@@ -90,11 +90,19 @@ class ContinuousFTG:
     def optimizer(self) -> optax.GradientTransformation:
         return optax.adam(self.learning_rate)
 
+    def standardise(self, obs: jax.Array) -> jax.Array:
+        """(..., D) the network's view of observations (..., D)."""
+        return obs if self.obs_scale is None else (obs - self.obs_shift) / self.obs_scale
+
     def log_flow(self, params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
         """(...,) log F(s, a) up to a term of s alone: the unnormalised log P_F(a | s)."""
-        if self.obs_scale is not None:
-            obs = (obs - self.obs_shift) / self.obs_scale
-        return self.network.apply(params, jnp.concatenate([obs, action], -1))[..., 0]
+        return self.network.apply(params, jnp.concatenate([self.standardise(obs), action], -1))[..., 0]
+
+    def log_flows_at(self, params: Any, obs: jax.Array, actions: jax.Array) -> jax.Array:
+        """(..., K) `log_flow` at states (..., D) for K actions each (..., K, A), a state's share of
+        the first layer computed once (M sampled actions per state in the fit, K candidates per
+        generated step)."""
+        return mlp_apply_split(params, self.standardise(obs), actions)[..., 0]
 
     def clip(self, action: jax.Array) -> jax.Array:
         return jnp.clip(action, jnp.asarray(self.action_low), jnp.asarray(self.action_high))
@@ -109,9 +117,7 @@ class ContinuousFTG:
         shape = (*data.mask.shape, self.sampled_actions)
         sampled = self.uniform_actions(key, shape)
         data_logit = self.log_flow(params, data.obs, self.clip(data.action))
-        sampled_logit = self.log_flow(
-            params, jnp.broadcast_to(data.obs[..., None, :], (*shape, self.obs_size)), sampled
-        )
+        sampled_logit = self.log_flows_at(params, data.obs, sampled)
         log_norm = jnp.logaddexp(data_logit, jax.nn.logsumexp(sampled_logit, axis=-1))
         log_state, log_eps = jnp.log(self.reward_scale), jnp.log(self.eps)
         matching = jnp.logaddexp(log_eps, log_state + data_logit - log_norm) - jnp.logaddexp(log_eps, log_state)
@@ -152,7 +158,7 @@ class ContinuousFTG:
         """(A,) one of K uniform candidate actions, drawn with probability F(s, a_k) / sum_k F(s, a_k)."""
         candidate_key, pick_key = jax.random.split(key)
         candidates = self.uniform_actions(candidate_key, (self.candidates,))
-        logits = self.log_flow(flow_params, jnp.broadcast_to(obs, (self.candidates, self.obs_size)), candidates)
+        logits = self.log_flows_at(flow_params, obs, candidates)
         return candidates[jax.random.categorical(pick_key, logits)]
 
     def generate(self, flow_params: Any, env, key: jax.Array, count: int) -> Transition:
