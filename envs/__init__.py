@@ -21,6 +21,7 @@ from envs.point_ledge import PointLedge
 from envs.point_wall import PointWall
 
 KINDS = ("tabular", "continuous")  # which solver family runs a task
+DEFAULT_CONSTRAINTS = "velocity"  # env.constraints when a run names none (highway's speed limit alone)
 
 # XLA:CPU's concurrency-optimised scheduler deadlocks (0 % CPU, forever) on the MJX step of ~1000
 # batched HalfCheetahs on a 2-core machine (jax 0.10.2); the plain scheduler runs it.
@@ -162,8 +163,15 @@ def is_tabular(env: ConstrainedEnv) -> bool:
 
 
 def options_for(section: Any) -> dict[str, Any]:
-    """The factory options that a run's env section (`config.EnvConfig`) gives its task."""
-    return entry(section.name).options(section)
+    """The factory options that a run's env section (`config.EnvConfig`) gives its task; a choice
+    of constraints is refused for a task whose options do not take one."""
+    options = entry(section.name).options(section)
+    if section.constraints != DEFAULT_CONSTRAINTS and "constraints" not in options:
+        raise ValueError(
+            f"env.constraints={section.constraints!r} applies to a task with a choice of constraints "
+            f"(highway), not {section.name!r}"
+        )
+    return options
 
 
 def make(name: str, **options: Any) -> Any:

@@ -42,6 +42,11 @@ SENSOR_RANGE = 100.0  # the original's lane-based sensor radius; also the dummy 
 REFERENCE_SAMPLES = (1.0, 2.0, 5.0, 10.0, 25.0)  # m ahead on the ego lane's centre
 CONSTRAINTS = ("velocity", "velocity+distance")
 REWARDS = {"goal": 50.0, "collision": -50.0, "off_road": -20.0, "time_out": -10.0}
+# each ending's observation flag, in the order that decides which ending counts (its reward) when
+# several happen at one step
+ENDING_FLAGS = {
+    "collision": "is_collision", "off_road": "is_off_road", "goal": "is_goal_reached", "time_out": "is_time_out",
+}  # fmt: skip
 
 # the 74 observation features, in order (groups of the original's `get_obs_feature_names`)
 SURROUNDING = ("left_follow", "same_follow", "right_follow", "left_lead", "same_lead", "right_lead")

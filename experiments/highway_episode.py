@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from envs.highway import CAR_LENGTH, CAR_WIDTH, FEATURES, LANE_WIDTH, Highway
+from envs.highway import CAR_LENGTH, CAR_WIDTH, ENDING_FLAGS, FEATURES, LANE_WIDTH, Highway
 from uaicrl_jax.rollout import rollout_episodes
 
 
@@ -42,17 +42,23 @@ def episode(env: Highway, act, seed: int) -> list:
     return states
 
 
-ENDINGS = ("is_goal_reached", "is_collision", "is_off_road", "is_time_out")
+def ending_counted(last_obs: np.ndarray) -> np.ndarray:
+    """(E,) index into ENDING_FLAGS of the ending that counted (paid its reward) at each episode's
+    last observation (E, 74): the first of its flags in ENDING_FLAGS' order; -1 where none is set."""
+    flags = np.stack([last_obs[:, FEATURES.index(flag)] > 0 for flag in ENDING_FLAGS.values()], axis=1)
+    return np.where(flags.any(axis=1), np.argmax(flags, axis=1), -1)
 
 
 def endings(env: Highway, act, episodes: int, seed: int) -> dict[str, float]:
-    """How `episodes` fresh episodes end (shares of ENDINGS), their mean length, the ego's mean and
-    largest speed, and the share of episodes that drive over the speed limit."""
+    """How `episodes` fresh episodes end (the share of each ending that counted, as the reward
+    does), their mean length, the ego's mean and largest speed, and the share of episodes that
+    drive over the speed limit."""
     traj = jax.jit(lambda key: rollout_episodes(env, act, key, episodes, env.horizon))(jax.random.PRNGKey(seed))
     valid, next_obs = np.asarray(traj.valid), np.asarray(traj.next_obs)
     last = next_obs[np.arange(episodes), valid.sum(axis=1).astype(int) - 1]
     speed = np.linalg.norm(next_obs[..., 6:8], axis=-1)
-    shares = {name: float(last[:, FEATURES.index(name)].mean()) for name in ENDINGS}
+    counted = ending_counted(last)
+    shares = {name: float(np.mean(counted == i)) for i, name in enumerate(ENDING_FLAGS)}
     return shares | {
         "mean_length": float(valid.sum(axis=1).mean()),
         "mean_speed": float((speed * valid).sum() / valid.sum()),
@@ -88,14 +94,8 @@ def draw(env: Highway, states: list, out: Path, every: int) -> None:
         ego[:, 0], ego[:, 1], c=speed, cmap="coolwarm", vmin=env.speed_limit - 15, vmax=env.speed_limit + 5, s=8
     )
     fig.colorbar(paths, ax=ax, label="ego speed (m/s)", pad=0.01)
-    ended = {
-        "is_goal_reached": "goal",
-        "is_collision": "collision",
-        "is_off_road": "off road",
-        "is_time_out": "time out",
-    }
-    last = states[-1].obs
-    reason = next((label for name, label in ended.items() if float(last[FEATURES.index(name)])), "?")
+    counted = int(ending_counted(np.asarray(states[-1].obs)[None])[0])
+    reason = list(ENDING_FLAGS)[counted].replace("_", " ") if counted >= 0 else "not ended"
     over = int((speed > env.speed_limit).sum())
     title = f"one episode: {len(states) - 1} steps of {env.dt} s, {reason}, reward {float(states[-1].reward):+.0f}"
     ax.set(xlim=(0, env.road_length), ylim=(-1, width + 1), xlabel="x (m)", ylabel="y (m)",

@@ -20,6 +20,10 @@ from uaicrl_jax.runner.cli import main
         (["train", "--set", "solver.gamma=high"], "solver.gamma='high' is not a valid float"),
         (["train", "--env", "maze"], "unknown environment 'maze'"),
         (["train", "--set", "env.time_limit=20"], "env.time_limit=20 applies to the MuJoCo tasks only"),
+        (
+            ["train", "--env", "point-wall", "--set", "env.constraints=velocity+distance"],
+            "env.constraints='velocity+distance' applies to a task with a choice of constraints (highway), not",
+        ),
         (["train", "--resume"], "--resume needs --out"),
     ],
 )

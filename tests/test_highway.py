@@ -12,6 +12,7 @@ import pytest
 import envs
 from envs.highway import (
     CAR_LENGTH,
+    ENDING_FLAGS,
     FEATURES,
     LANE_WIDTH,
     REWARDS,
@@ -106,6 +107,20 @@ def test_each_ending_ends_the_episode_with_its_reward(case, place, action, rewar
     flag = {"goal": "is_goal_reached", "time_out": "is_time_out"}.get(case, f"is_{case}")
     assert float(states[-1].obs[FEATURES.index(flag)]) == 1.0
     assert (len(states) == env.horizon) == (case == "time_out")
+
+
+def test_when_two_endings_coincide_one_counts_in_the_reward_and_in_the_episode_summary():
+    """Reaching the goal into the car ahead is a collision: the step pays -50, not +50, and the
+    episode script counts it as a collision (the first of ENDING_FLAGS whose flag is set)."""
+    from experiments.highway_episode import ending_counted
+
+    env = compiled()[0]
+    states = drive(env, placed(env, x=398.0, speed=30.0, cars=[(402.0, 1, 0.0)]), [0.0, 0.0], 3)
+    last = np.asarray(states[-1].obs)
+    assert last[FEATURES.index("is_goal_reached")] == 1.0 and last[FEATURES.index("is_collision")] == 1.0
+    assert float(states[-1].reward) == REWARDS["collision"]
+    assert list(ending_counted(last[None])) == [list(ENDING_FLAGS).index("collision")]
+    assert list(ending_counted(np.zeros((1, last.shape[0])))) == [-1]
 
 
 def test_the_noise_changes_a_trajectory_only_through_the_action():

@@ -43,7 +43,7 @@ class EnvConfig:
     line_search: str = "scan"  # MuJoCo tasks: scan | while (envs.mjx_solver)
     impl: str = "jax"  # MuJoCo tasks: jax (MJX's own code) | warp (MuJoCo Warp's kernels, warp-lang)
     time_limit: int | None = None  # MuJoCo tasks: steps per episode; None: the task's (paper C.2)
-    constraints: str = "velocity"  # highway: velocity | velocity+distance (the true cost)
+    constraints: str = envs.DEFAULT_CONSTRAINTS  # highway: velocity | velocity+distance (the true cost)
 
 
 @dataclasses.dataclass(frozen=True)
