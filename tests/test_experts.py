@@ -95,3 +95,23 @@ def test_the_published_demonstrations_pass_the_checks_with_their_missing_last_ne
         assert not np.any(missing & arrays["has_next"].astype(bool))
         with_gaps += bool(np.any(missing))
     assert with_gaps == 4  # all but blocked_ant
+
+
+def test_written_files_get_the_permissions_of_a_plain_write(tmp_path, expert_file):
+    """Expert files, run JSON and a truncated metrics.csv are written atomically through a temporary
+    file (made 0600) and must still end up as readable as a plain `open(path, "w")` would make them."""
+    from uaicrl_jax.files import default_mode
+    from uaicrl_jax.runner.logging import MetricsCSV, write_json
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    mode = plain.stat().st_mode & 0o777
+    assert mode == default_mode()
+    arrays, meta = experts.load(expert_file)
+    experts.save(tmp_path / "e.npz", arrays, meta)
+    write_json(tmp_path / "r.json", {"a": 1})
+    table = MetricsCSV(tmp_path / "metrics.csv")
+    table.append(1, [0], {"loss": np.ones((1, 3))})
+    table.truncate(2)
+    for name in ("e.npz", "r.json", "metrics.csv"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == mode, name

@@ -11,7 +11,6 @@ import hashlib
 import json
 import os
 import sys
-import tempfile
 import zipfile
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from envs import core as envs_core
 from envs import gridworld
 from uaicrl_jax import __version__, exact, metrics, rollout, tabular
 from uaicrl_jax.constraints.base import ConstraintBatch
+from uaicrl_jax.files import replace_atomically
 
 EXPERT_SOLVER = "optimal (exact dynamic programming of the feasible reward, true constraint)"
 # The code that makes the default demonstrations: its digest is part of the cache's file names.
@@ -87,19 +87,16 @@ def generate(env, episodes: int, seed: int) -> tuple[dict, dict]:
 
 
 def save(path: str | Path, arrays: dict, meta: dict) -> Path:
-    """Write atomically (temporary file, then rename); on failure the temporary file is removed and
-    an earlier file at `path` is left as it was."""
+    """Write atomically (`files.replace_atomically`: on failure an earlier file at `path` is left
+    as it was)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
-    os.close(handle)
     try:
-        np.savez(tmp, meta_json=np.asarray(json.dumps(meta)), **arrays)
-        os.replace(tmp, path)
+        replace_atomically(
+            path, lambda tmp: np.savez_compressed(tmp, meta_json=np.asarray(json.dumps(meta)), **arrays), ".npz"
+        )
     except OSError as error:  # name the file the user asked for, not the temporary one (or none)
         raise OSError(error.errno, error.strerror or str(error), str(path)) from error
-    finally:
-        Path(tmp).unlink(missing_ok=True)
     return path
 
 

@@ -4,21 +4,17 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from uaicrl_jax.files import replace_atomically
+
 
 def write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically (temporary file in the same folder, then rename)."""
-    handle, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(handle, "w") as file:
-        json.dump(data, file, indent=2, sort_keys=False)
-        file.write("\n")
-    os.replace(tmp, path)
+    """Write JSON atomically (`files.replace_atomically`)."""
+    replace_atomically(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n"))
 
 
 class MetricsCSV:
@@ -39,10 +35,12 @@ class MetricsCSV:
         with self.path.open() as file:
             rows = list(csv.reader(file))
         kept = [rows[0]] + [row for row in rows[1:] if int(row[0]) <= last_iteration]
-        handle, tmp = tempfile.mkstemp(dir=self.path.parent, suffix=".tmp")
-        with os.fdopen(handle, "w", newline="") as file:
-            csv.writer(file).writerows(kept)
-        os.replace(tmp, self.path)
+
+        def write(tmp: Path) -> None:
+            with tmp.open("w", newline="") as file:
+                csv.writer(file).writerows(kept)
+
+        replace_atomically(self.path, write)
 
     def append(self, first_iteration: int, seeds: list[int], chunk_metrics: dict[str, np.ndarray]) -> None:
         """chunk_metrics: name -> (seeds, iterations) array; the first row is `first_iteration`."""
@@ -81,3 +79,37 @@ def progress_line(iteration: int, total: int, sps: float, chunk_metrics: dict[st
         f"violation {last['train/violation_rate']:.3f}  feasible_reward {last['train/feasible_reward']:.3f}  "
         f"multiplier {last['solver/multiplier']:.3g}"
     )
+
+
+class TensorBoardLog:
+    """RUN/tensorboard/: an event file per seed (seed-<seed>/) and one of the seed mean (mean/),
+    a scalar series per metric by iteration, for `tensorboard --logdir RUN/tensorboard`. A resumed
+    run purges the events past its checkpoint, as metrics.csv drops their rows."""
+
+    def __init__(self, folder: Path, seeds: list[int], first_iteration: int = 1):
+        from tensorboardX import SummaryWriter  # brax's dependency; imported only when a run logs
+
+        purge = first_iteration if first_iteration > 1 else None
+        names = [f"seed-{seed}" for seed in seeds] + ["mean"]
+        self.writers = [SummaryWriter(str(folder / name), purge_step=purge) for name in names]
+
+    def append(self, first_iteration: int, chunk_metrics: dict[str, np.ndarray]) -> None:
+        """chunk_metrics: name -> (seeds, iterations) array; the first column is `first_iteration`."""
+        for name, values in sorted(chunk_metrics.items()):
+            rows = np.concatenate([values, np.mean(values, axis=0, keepdims=True)])
+            for writer, row in zip(self.writers, rows):
+                for step, value in enumerate(row, start=first_iteration):
+                    writer.add_scalar(name, float(value), step)
+        for writer in self.writers:
+            writer.flush()
+
+    def close(self) -> None:
+        for writer in self.writers:
+            writer.close()
+
+
+def duration(seconds: float) -> str:
+    """A wall time as the progress lines print it: 42 s, 7.5 min, 3.2 h."""
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.1f} min" if seconds < 7200 else f"{seconds / 3600:.1f} h"
