@@ -1,5 +1,9 @@
+import csv
 import json
+import struct
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.tiny_runs import quiet, tiny
@@ -57,6 +61,46 @@ def test_uaicrl_nda_has_no_epistemic_model_unless_asked():
         validate(method_config("uaicrl", ["constraint.model=dropout"]))
 
 
+def tensorboard_scalars(folder: Path) -> dict[tuple[str, int], float]:
+    """(tag, step) -> value of the event files in `folder`, read as TensorBoard does: in file order,
+    a session start at step P (a resumed run's purge) drops the values logged at steps >= P."""
+    from tensorboardX.proto import event_pb2
+
+    scalars = {}
+    for path in sorted(folder.glob("events.out.tfevents.*")):
+        data, at = path.read_bytes(), 0
+        while at < len(data):
+            (length,) = struct.unpack("<Q", data[at : at + 8])
+            event = event_pb2.Event.FromString(data[at + 12 : at + 12 + length])
+            at += 12 + length + 4
+            if event.HasField("session_log") and event.session_log.status == event_pb2.SessionLog.START:
+                scalars = {key: value for key, value in scalars.items() if key[1] < event.step}
+            for value in event.summary.value:
+                scalars[(value.tag, event.step)] = value.simple_value
+    return scalars
+
+
+def test_a_run_logs_its_compile_its_eta_and_tensorboard_scalars_per_seed_and_their_mean(tmp_path):
+    lines = []
+    train(tiny(tmp_path / "r"), log=lines.append)
+    assert lines[lines.index("compiling 2 iterations per call ...") + 1].startswith("compiling 2 iterations per call: ")
+    iteration_lines = [line for line in lines if line.startswith("iter ")]
+    assert len(iteration_lines) == 2 and " eta " in iteration_lines[0] and " eta " not in iteration_lines[1]
+    with (tmp_path / "r" / "metrics.csv").open() as file:
+        rows = list(csv.DictReader(file))
+    for seed in (0, 1):
+        logged = tensorboard_scalars(tmp_path / "r" / "tensorboard" / f"seed-{seed}")
+        mine = [row for row in rows if int(row["seed"]) == seed]
+        assert {step for _, step in logged} == {1, 2, 3, 4}
+        for row in mine:
+            assert logged[("train/violation_rate", int(row["iteration"]))] == pytest.approx(
+                float(row["train/violation_rate"]), rel=1e-5, abs=1e-6
+            )
+    mean = tensorboard_scalars(tmp_path / "r" / "tensorboard" / "mean")
+    last = [float(row["constraint/loss"]) for row in rows if row["iteration"] == "4"]
+    assert mean[("constraint/loss", 4)] == pytest.approx(np.mean(last), rel=1e-4)
+
+
 def test_resume_after_interruption_gives_the_uninterrupted_result(tmp_path):
     reference = train(tiny(tmp_path / "full"), log=quiet)
 
@@ -72,6 +116,9 @@ def test_resume_after_interruption_gives_the_uninterrupted_result(tmp_path):
     resumed = train(tiny(tmp_path / "cut", "resume=true"), log=quiet)
     assert resumed == reference
     assert (tmp_path / "cut" / "metrics.csv").read_text() == (tmp_path / "full" / "metrics.csv").read_text()
+    for folder in ("seed-0", "seed-1", "mean"):  # the purge drops what the killed process logged past its checkpoint
+        cut, full = (tensorboard_scalars(tmp_path / run / "tensorboard" / folder) for run in ("cut", "full"))
+        assert cut.keys() == full.keys() and all(cut[key] == pytest.approx(full[key], abs=1e-6) for key in full)
     # timing.json covers both processes, and resuming the finished run keeps it
     both = timing()
     assert both["sessions"] == 2 and both["iterations"] == both["timed_iterations"] == 4

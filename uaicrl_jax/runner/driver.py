@@ -28,7 +28,7 @@ import jax
 import numpy as np
 
 from uaicrl_jax.runner.checkpoint import Checkpoints
-from uaicrl_jax.runner.logging import MetricsCSV, write_json
+from uaicrl_jax.runner.logging import MetricsCSV, TensorBoardLog, duration, write_json
 
 
 class TrainingError(RuntimeError):
@@ -141,6 +141,27 @@ def resume_from(out: Path, states: Any, log: Callable[[str], None] = print) -> P
     return progress
 
 
+@contextlib.contextmanager
+def reporting_while(doing: str, log: Callable[[str], None], every: float = 30.0) -> Iterator[None]:
+    """Log "<doing> ...", then "<doing> (N s)" every `every` seconds until the block ends, then
+    "<doing>: N s" (a compile prints nothing for minutes otherwise)."""
+    done, start = threading.Event(), time.perf_counter()
+
+    def report() -> None:
+        while not done.wait(every):
+            log(f"{doing} ({duration(time.perf_counter() - start)})")
+
+    log(f"{doing} ...")
+    reporter = threading.Thread(target=report, daemon=True)
+    reporter.start()
+    try:
+        yield
+    finally:
+        done.set()
+        reporter.join()
+    log(f"{doing}: {duration(time.perf_counter() - start)}")
+
+
 def run_chunks(
     make_chunk: Callable[[int], Callable],
     progress: Progress,
@@ -165,15 +186,18 @@ def run_chunks(
     checkpoints = Checkpoints(out / "checkpoints")
     metrics_csv = MetricsCSV(out / "metrics.csv")
     compiled: dict[int, Any] = {}
-    started = time.perf_counter()
+    started, first_done, session_seconds = time.perf_counter(), progress.done, 0.0
     with contextlib.ExitStack() as cleanup:
         stop_requested = cleanup.enter_context(sigterm_requests_stop())
         cleanup.callback(checkpoints.close)
+        tensorboard = TensorBoardLog(out / "tensorboard", seeds, progress.done + 1)
+        cleanup.callback(tensorboard.close)
         while progress.done < total:
             length = min(per_call, total - progress.done)
             if length not in compiled:
                 start = time.perf_counter()
-                compiled[length] = jax.jit(make_chunk(length)).lower(progress.states, *args).compile()
+                with reporting_while(f"compiling {length} iteration{'s' * (length > 1)} per call", log):
+                    compiled[length] = jax.jit(make_chunk(length)).lower(progress.states, *args).compile()
                 progress.compile_seconds += time.perf_counter() - start
             start = time.perf_counter()
             new_states, chunk_metrics = compiled[length](progress.states, *args)
@@ -195,6 +219,7 @@ def run_chunks(
                 )
             progress.states = new_states
             metrics_csv.append(progress.done + 1, seeds, chunk_metrics)
+            tensorboard.append(progress.done + 1, chunk_metrics)
             progress.done += length
             checkpoints.save(progress.done, progress.states)
             progress.run_seconds += seconds
@@ -202,7 +227,10 @@ def run_chunks(
             progress.env_steps += steps
             progress.timed_iterations += length
             write_json(out / "timing.json", progress.timing())
-            log(describe(progress.done, total, steps / max(seconds, 1e-9), chunk_metrics))
+            session_seconds += seconds
+            left = session_seconds / (progress.done - first_done) * (total - progress.done)
+            eta = f"  eta {duration(left)}" if progress.done < total else ""
+            log(describe(progress.done, total, steps / max(seconds, 1e-9), chunk_metrics) + eta)
             if on_chunk is not None:
                 on_chunk(progress.done, chunk_metrics)
             past_limit = max_seconds and time.perf_counter() - started > max_seconds

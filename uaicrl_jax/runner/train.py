@@ -78,6 +78,7 @@ RUN_FILES = frozenset(
         "nonfinite_chunk.csv",
         "checkpoints",
         "plots",
+        "tensorboard",
         UNUSABLE_DIR,
     }
 )
