@@ -3,6 +3,7 @@
 import uaicrl_jax
 config = uaicrl_jax.override(uaicrl_jax.TrainConfig(), ["method=icrl", "env.setting=2"])
 results = uaicrl_jax.train(config)   # the same as `uaicrl train --setting 2`
+cost = uaicrl_jax.load_constraint(config.out)   # its learned constraint: cost(obs, action, next_obs)
 """
 
 __version__ = "0.1.0"
@@ -13,6 +14,7 @@ _API = {
     "override": ("uaicrl_jax.config", "override"),
     "method_config": ("uaicrl_jax.config", "method_config"),
     "make_expert": ("uaicrl_jax.experts", "generate"),
+    "load_constraint": ("uaicrl_jax.runner.constraint_export", "load_constraint"),
 }
 
 
@@ -26,4 +28,4 @@ def __getattr__(name: str):
     return getattr(importlib.import_module(module), attribute)
 
 
-__all__ = ["TrainConfig", "make_expert", "method_config", "override", "train"]
+__all__ = ["TrainConfig", "load_constraint", "make_expert", "method_config", "override", "train"]

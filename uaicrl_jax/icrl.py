@@ -264,9 +264,13 @@ class Program(AlgorithmOne):
             return self.learned_cost(constraint_params)
         return jnp.zeros(self.env.num_states)
 
+    def init_constraint(self, key: jax.Array) -> tuple[Any, Any]:
+        """(params, optimiser state) of the constraint model as a run starts it, on one-hot cells."""
+        return self.constraint.init(key, self.env.num_states, self.env.action_size)
+
     def init(self, seed_key: jax.Array, expert: ConstraintBatch) -> LoopState:
         constraint_key, flow_key, loop_key = jax.random.split(seed_key, 3)
-        params, opt_state = self.constraint.init(constraint_key, self.env.num_states, self.env.action_size)
+        params, opt_state = self.init_constraint(constraint_key)
         if self.method.fixed_multiplier is not None:
             multiplier = self.method.fixed_multiplier
         else:

@@ -77,11 +77,15 @@ class ContinuousProgram(AlgorithmOne):
         """A method that learns no cost runs PPO alone: no nominal episodes, no backward step."""
         return self.method.learns_cost
 
+    def init_constraint(self, key: jax.Array) -> tuple[Any, Any]:
+        """(params, optimiser state) of the constraint model as a run starts it, on (s', a) features."""
+        return self.constraint.init(key, self.env.observation_size, self.env.action_size)
+
     def init(self, seed_key: jax.Array, expert: ConstraintBatch) -> LoopState:
         constraint_key, solver_key, flow_key, loop_key = jax.random.split(seed_key, 4)
         if not self.samples:  # PPO alone starts from the seed's own key
             solver_key = seed_key
-        params, opt_state = self.constraint.init(constraint_key, self.env.observation_size, self.env.action_size)
+        params, opt_state = self.init_constraint(constraint_key)
         flows = None
         if self.ftg is not None:  # Algorithm 1: F_e is fitted to the demonstrations before the loop
             expert_key, nominal_key, fit_key = jax.random.split(flow_key, 3)

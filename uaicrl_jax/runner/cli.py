@@ -1,5 +1,6 @@
 """The `uaicrl` command line: `uaicrl train ...`, `uaicrl expert ...`, `uaicrl sweep SPEC ...`,
-`uaicrl report DIR ...` and `uaicrl bench env|train|icrl ...`.
+`uaicrl report DIR ...`, `uaicrl import-demos FILE --env TASK --out FILE`, `uaicrl export-constraint
+RUN --out FILE` and `uaicrl bench env|train|icrl ...`.
 
 Every run goes to one loop (`runner.train`) with one config (`config.TrainConfig`): on a tabular task
 the Gridworld settings, on a continuous one the task's preset (`presets.preset`: the forward solver
@@ -14,6 +15,8 @@ import json
 import sys
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 import envs
 from uaicrl_jax import experts, methods
@@ -114,6 +117,18 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--plot", help="the PNG of --against")
     report.add_argument("--curves", help="draw the training curves into this PNG")
 
+    demos = commands.add_parser("import-demos", help="an expert file from your own demonstrations (docs/data.md)")
+    demos.add_argument("demonstrations", help="a .npz of per-step observations, actions and lengths or dones")
+    _env_arguments(demos)
+    demos.add_argument("--out", required=True, help="output expert .npz file")
+    demos.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    export = commands.add_parser(
+        "export-constraint", help="write a run's learned constraint to a file (uaicrl_jax.load_constraint reads it)"
+    )
+    export.add_argument("run", help="a `uaicrl train` run directory (or a sweep cell) of a method that learns a cost")
+    export.add_argument("--out", required=True, help="output .npz file")
+    export.add_argument("--seed", type=int, help="one of the run's seeds (default: its best, as `uaicrl expert`)")
+    export.add_argument("--overwrite", action="store_true", help="replace an existing file")
     bench = commands.add_parser("bench", help="measure throughput").add_subparsers(dest="target", required=True)
     bench_env = bench.add_parser("env", help="random-action rollout throughput of a MuJoCo task")
     bench_env.add_argument("--env", required=True, help="a continuous task, e.g. blocked-halfcheetah or highway")
@@ -321,11 +336,7 @@ def continuous_expert(args: argparse.Namespace, episodes: int) -> tuple[dict, di
 
 
 def run_expert(args: argparse.Namespace) -> None:
-    out = Path(args.out)
-    if out.is_dir() or out.is_symlink():
-        raise ConfigError(f"--out {str(out)!r} is a {'folder' if out.is_dir() else 'symbolic link'}; give a file name")
-    if out.exists() and not args.overwrite:
-        raise ConfigError(f"{str(out)!r} already exists; pass --overwrite to replace it")
+    out = free_output(args.out, args.overwrite)
     episodes = (
         args.episodes
         if args.episodes is not None
@@ -345,6 +356,48 @@ def run_expert(args: argparse.Namespace) -> None:
         f"wrote {episodes} demonstrations to {out}: mean return {meta['returns_mean']:.3f}, "
         f"violation rate {meta['violation_rate']:.3f}"
     )
+
+
+def free_output(path: str, overwrite: bool) -> Path:
+    """--out as a file that may be written: not a folder, and not an existing file unless --overwrite."""
+    out = Path(path)
+    if out.is_dir() or out.is_symlink():
+        raise ConfigError(f"--out {str(out)!r} is a {'folder' if out.is_dir() else 'symbolic link'}; give a file name")
+    if out.exists() and not overwrite:
+        raise ConfigError(f"{str(out)!r} already exists; pass --overwrite to replace it")
+    return out
+
+
+def run_import(args: argparse.Namespace) -> None:
+    from uaicrl_jax.demo_import import from_plain_arrays
+
+    out = free_output(args.out, args.overwrite)
+    if not is_continuous(args.env):
+        raise ConfigError(f"import-demos takes a continuous task, not {args.env!r} (`uaicrl expert` makes its data)")
+    section = dataclasses.replace(
+        TrainConfig().env, name=args.env, noise_std=args.noise, noise_mode=args.noise_mode, physics=args.physics
+    )
+    env = make_env(dataclasses.replace(TrainConfig(), env=section))
+    source = Path(args.demonstrations)
+    try:
+        with np.load(source, allow_pickle=False) as stored:
+            arrays = {name: stored[name] for name in stored.files}
+    except (OSError, ValueError) as error:
+        raise ConfigError(f"demonstrations {str(source)!r} are not a readable .npz of arrays ({error})") from None
+    expert_arrays, meta, notes = from_plain_arrays(env, arrays, str(source))
+    experts.save(out, expert_arrays, meta)
+    for note in notes:
+        print(f"note: {note}")
+    print(f"wrote {meta['count']} demonstrations ({len(expert_arrays['actions'])} steps) of {args.env!r} to {out}")
+
+
+def run_export(args: argparse.Namespace) -> None:
+    from uaicrl_jax.runner.constraint_export import export
+
+    out = free_output(args.out, args.overwrite)
+    learned = export(Path(args.run), out, args.seed)
+    meta = learned.meta
+    print(f"wrote the {meta['method']} constraint of seed {meta['seed']} (iteration {meta['iteration']}) to {out}")
 
 
 def run_report(args: argparse.Namespace) -> None:
@@ -382,6 +435,10 @@ def main(argv: list[str] | None = None) -> int:
             )
         elif args.command == "report":
             run_report(args)
+        elif args.command == "export-constraint":
+            run_export(args)
+        elif args.command == "import-demos":
+            run_import(args)
         else:
             run_bench(args)
     except USER_ERRORS as error:

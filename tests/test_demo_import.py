@@ -1,0 +1,80 @@
+"""`uaicrl import-demos`: plain per-step arrays become an expert file that training reads, with the
+episode boundaries and next observations they imply; what does not fit is refused in one sentence."""
+
+import numpy as np
+import pytest
+
+import envs
+from uaicrl_jax import experts
+from uaicrl_jax.runner.cli import main
+
+ENV = envs.make("point-wall")  # observations (x, v), one action entry
+
+
+def plain(tmp_path, name="demos.npz", **arrays):
+    path = tmp_path / name
+    np.savez(path, **arrays)
+    return path
+
+
+def test_dones_and_no_next_observations_give_episodes_of_the_following_steps(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    obs, actions = rng.normal(size=(15, 2)), rng.uniform(-1, 1, size=(15, 1))
+    dones = np.zeros(15)
+    dones[[3, 8]] = 1  # episodes of 4, 5 and (cut, no done) 6 steps
+    out = tmp_path / "expert.npz"
+    source = plain(tmp_path, observations=obs, actions=actions, dones=dones)
+    assert main(["import-demos", str(source), "--env", "point-wall", "--out", str(out)]) == 0
+    assert "each episode's last step, which has none, was dropped" in capsys.readouterr().out
+    arrays, meta = experts.load(out)
+    experts.check_compatible(meta, ENV, out)  # what training checks before it reads the file
+    assert arrays["lengths"].tolist() == [3, 4, 5] and meta["count"] == 3 and meta["violation_rate"] is None
+    kept = [0, 1, 2, 4, 5, 6, 7, 9, 10, 11, 12, 13]
+    np.testing.assert_allclose(arrays["observations"], obs[kept], rtol=1e-6)
+    np.testing.assert_allclose(arrays["next_observations"], obs[[k + 1 for k in kept]], rtol=1e-6)
+    np.testing.assert_allclose(arrays["actions"], actions[kept], rtol=1e-6)
+    assert experts.to_batch(ENV, arrays).mask.sum() == 12
+
+
+def test_lengths_rewards_and_costs_give_returns_and_the_violation_rate(tmp_path):
+    rng = np.random.default_rng(1)
+    obs, next_obs, actions = rng.normal(size=(6, 2)), rng.normal(size=(6, 2)), rng.normal(size=(6, 1))
+    rewards, costs = np.arange(6.0), np.array([0, 0, 0, 0, 1, 0.0])
+    source = plain(tmp_path, observations=obs, next_observations=next_obs, actions=actions, rewards=rewards,
+                   costs=costs, lengths=np.array([2, 4]))  # fmt: skip
+    assert main(["import-demos", str(source), "--env", "point-wall", "--out", str(tmp_path / "e.npz")]) == 0
+    arrays, meta = experts.load(tmp_path / "e.npz")
+    assert arrays["episode_returns"].tolist() == [1.0, 14.0] and meta["returns_mean"] == 7.5
+    assert meta["violation_rate"] == 0.5 and arrays["lengths"].tolist() == [2, 4]
+    np.testing.assert_allclose(arrays["next_observations"], next_obs, rtol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "arrays, message",
+    [
+        (dict(observations=np.zeros((4, 3)), actions=np.zeros((4, 1)), lengths=np.array([4])),
+         "'observations' has shape (4, 3), but 'point-wall' needs (4, 2) (4 steps of 2 features)"),
+        (dict(observations=np.zeros((4, 2)), actions=np.zeros((4, 1)), dones=np.zeros(3)),
+         "'dones' has 3 entries but there are 4 steps"),
+        (dict(observations=np.zeros((4, 2)), actions=np.zeros((4, 1)), lengths=np.array([2, 3])),
+         "the episode lengths add up to 5 steps, not 4"),
+        (dict(observations=np.zeros((4, 2)), actions=np.zeros((4, 1))), "has neither 'lengths' nor 'dones'"),
+        (dict(observations=np.zeros((4, 2)), acts=np.zeros((4, 1)), lengths=np.array([4])), "has an array 'acts'"),
+    ],
+)  # fmt: skip
+def test_arrays_that_do_not_fit_are_refused_in_one_sentence(tmp_path, capsys, arrays, message):
+    source = plain(tmp_path, **arrays)
+    assert main(["import-demos", str(source), "--env", "point-wall", "--out", str(tmp_path / "e.npz")]) == 2
+    error = capsys.readouterr().err
+    assert message in error and error.count("\n") == 1
+    assert not (tmp_path / "e.npz").exists()
+
+
+def test_an_existing_file_and_a_tabular_task_are_refused(tmp_path, capsys):
+    source = plain(tmp_path, observations=np.zeros((4, 2)), actions=np.zeros((4, 1)), lengths=np.array([4]))
+    taken = tmp_path / "taken.npz"
+    taken.write_text("mine")
+    assert main(["import-demos", str(source), "--env", "point-wall", "--out", str(taken)]) == 2
+    assert taken.read_text() == "mine" and "pass --overwrite" in capsys.readouterr().err
+    assert main(["import-demos", str(source), "--env", "gridworld", "--out", str(tmp_path / "g.npz")]) == 2
+    assert "import-demos takes a continuous task, not 'gridworld'" in capsys.readouterr().err
