@@ -78,3 +78,29 @@ def test_bad_fields_are_refused_in_one_sentence(tmp_path, capsys, extra, message
 def test_a_folder_without_results_is_refused(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     assert "has no results.csv; run `uaicrl sweep SPEC --out" in capsys.readouterr().err
+
+
+def test_the_interquartile_mean_and_its_bootstrap_interval():
+    import numpy as np
+
+    from uaicrl_jax.runner.report import bootstrap_interval, interquartile_mean
+
+    assert interquartile_mean(np.array([4.0, 1.0, 3.0, 2.0])) == 2.5  # the middle two of four
+    assert interquartile_mean(np.array([1.0, 2.0, 3.0, 4.0, 100.0])) == 3.0  # an outlier seed is cut
+    assert interquartile_mean(np.arange(8.0)) == 3.5 and interquartile_mean(np.array([7.0])) == 7.0
+    np.testing.assert_allclose(interquartile_mean(np.array([[1.0, 2.0, 3.0, 4.0], [0.0, 0.0, 1.0, 9.0]])), [2.5, 0.5])
+    assert bootstrap_interval(np.full(5, 0.3)) == (0.3, 0.3)
+    # two seeds {0, 1}: resamples have means 0, 0.5, 1 with chances 1/4, 1/2, 1/4, so the 95 % interval is [0, 1]
+    assert bootstrap_interval(np.array([0.0, 1.0])) == (0.0, 1.0)
+    low, high = bootstrap_interval(np.array([0.1, 0.3, 0.0, 0.0, 0.2, 0.9]))
+    assert 0.0 <= low < interquartile_mean(np.array([0.1, 0.3, 0.0, 0.0, 0.2, 0.9])) < high <= 0.9
+
+
+def test_the_iqm_table(tmp_path, capsys):
+    sweep = write_sweep(tmp_path)
+    assert main(["report", str(sweep), "--metrics", "violation_rate", "--aggregate", "iqm"]) == 0
+    text = capsys.readouterr().out
+    assert "**violation_rate**: interquartile mean [95 % bootstrap interval] over seeds" in text
+    assert "| uaicrl | 0.050 [0.000, " in text  # uaicrl's 0.1, 0.3, 0, 0: the middle two, 0 and 0.1
+    assert main(["report", str(sweep), "--aggregate", "median"]) == 2
+    assert "aggregate 'median' is not one of mean, iqm" in capsys.readouterr().err

@@ -112,6 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--columns", nargs="*", default=[], help="fields whose value combinations make the columns")
     report.add_argument("--reference", help="published numbers in brackets: table2 or table_d1")
     report.add_argument("--std-scale", type=float, default=1.0, help="spread shown: this times the std (0.5: std/2)")
+    report.add_argument(
+        "--aggregate", default="mean", help="over seeds: mean (± std, the default) or iqm (interquartile mean, 95%% CI)"
+    )
     report.add_argument("--out", help="also write the tables to this markdown file")
     report.add_argument("--against", help="a numeric field: draw each metric against it into --plot")
     report.add_argument("--plot", help="the PNG of --against")
@@ -407,7 +410,7 @@ def run_report(args: argparse.Namespace) -> None:
     if bool(args.against) != bool(args.plot):
         raise ConfigError("--against FIELD and --plot FILE.png go together")
     rows = report.read_results(Path(args.sweep_dir))
-    text = report.report(rows, args.metrics, args.rows, args.columns, args.reference, args.std_scale)
+    text = report.report(rows, args.metrics, args.rows, args.columns, args.reference, args.std_scale, args.aggregate)
     print(text)
     if args.out:
         Path(args.out).write_text(text)

@@ -7,7 +7,9 @@
 
 A table block per metric: a row per value of the row fields, a column per combination of the
 column fields, the mean ± std over the results.csv rows in it (one per cell and seed; `--std-scale
-0.5` for a paper's std/2), the published value in brackets with `--reference`. `--against FIELD`
+0.5` for a paper's std/2), or with `--aggregate iqm` the interquartile mean and its 95 % percentile
+bootstrap interval over those seeds (as rliable recommends for few runs), the published value in
+brackets with `--reference`. `--against FIELD`
 draws each metric against a numeric field, one panel per column combination and one line per row
 (mean, min-max over seeds); `--curves` draws the training curves (DIR/cells/<cell>/metrics.csv).
 """
@@ -67,6 +69,36 @@ def number(value: float) -> str:
     return f"{value:.3f}" if abs(value) < 100 else f"{value:.1f}"
 
 
+AGGREGATES = ("mean", "iqm")
+BOOTSTRAP_SAMPLES = 2000
+
+
+def interquartile_mean(values: np.ndarray, axis: int = -1) -> np.ndarray:
+    """The mean of the middle half: floor(n / 4) values cut from each end (scipy's trim_mean at 0.25)."""
+    values = np.sort(values, axis=axis)
+    count = values.shape[axis]
+    cut = count // 4
+    return np.take(values, np.arange(cut, count - cut), axis=axis).mean(axis=axis)
+
+
+def bootstrap_interval(values: np.ndarray, statistic=interquartile_mean, level: float = 0.95, seed: int = 0):
+    """(low, high): the percentile bootstrap interval of `statistic` over resamples of `values` (n,)
+    with replacement (BOOTSTRAP_SAMPLES of them, a fixed seed, so a table is reproducible)."""
+    rng = np.random.default_rng(seed)
+    resampled = values[rng.integers(0, len(values), (BOOTSTRAP_SAMPLES, len(values)))]
+    spread = statistic(resampled, axis=-1)
+    tail = 100 * (1 - level) / 2
+    return float(np.percentile(spread, tail)), float(np.percentile(spread, 100 - tail))
+
+
+def aggregate_text(found: np.ndarray, aggregate: str, std_scale: float) -> str:
+    """One table entry: mean ± std_scale * std, or the IQM [its 95 % bootstrap interval]."""
+    if aggregate == "iqm":
+        low, high = bootstrap_interval(found)
+        return f"{number(float(interquartile_mean(found)))} [{number(low)}, {number(high)}]"
+    return f"{number(found.mean())} ± {number(std_scale * found.std())}"
+
+
 def table(
     rows: list[dict[str, str]],
     metric: str,
@@ -74,12 +106,14 @@ def table(
     column_fields: list[str],
     reference: Reference | None = None,
     std_scale: float = 1.0,
+    aggregate: str = "mean",
 ) -> str:
-    """One markdown block: `metric`'s mean ± std_scale * std per row and column (empty where no run)."""
+    """One markdown block: `metric`'s `aggregate_text` per row and column (empty where no run)."""
     columns = levels(rows, column_fields)
     header = ", ".join(f.rsplit(".", 1)[-1] for f in row_fields)
     spread = "std" if std_scale == 1.0 else f"{std_scale:g} std"
-    title = f"**{metric}**: mean ± {spread} over seeds" + (f" ({reference.source} in brackets)" if reference else "")
+    summary = "interquartile mean [95 % bootstrap interval]" if aggregate == "iqm" else f"mean ± {spread}"
+    title = f"**{metric}**: {summary} over seeds" + (f" ({reference.source} in brackets)" if reference else "")
     lines = [title, "", f"| {header} | " + " | ".join(label(column_fields, c) for c in columns) + " |"]
     lines.append("|---" * (1 + len(columns)) + "|")
     for row_key in levels(rows, row_fields):
@@ -87,7 +121,7 @@ def table(
         for column_key in columns:
             selected = selection(row_fields, row_key, column_fields, column_key)
             found = values_at(rows, selected, metric)
-            text = f"{number(found.mean())} ± {number(std_scale * found.std())}" if found.size else ""
+            text = aggregate_text(found, aggregate, std_scale) if found.size else ""
             published = reference.lookup(selected, metric) if reference and found.size else None
             if published is not None:
                 text += " (" + " ± ".join(f"{v:g}" for v in published) + ")"
@@ -108,14 +142,17 @@ def report(
     column_fields: list[str],
     reference: str | None = None,
     std_scale: float = 1.0,
+    aggregate: str = "mean",
 ) -> str:
-    """Every metric's table block, after checking the fields and the reference name."""
+    """Every metric's table block, after checking the fields, the reference name and the aggregate."""
     check_fields(rows, row_fields + column_fields, "field")
     check_fields(rows, metrics, "metric")
     if reference is not None and reference not in REFERENCES:
         raise ConfigError(f"reference {reference!r} is not one of {', '.join(REFERENCES)}")
+    if aggregate not in AGGREGATES:
+        raise ConfigError(f"aggregate {aggregate!r} is not one of {', '.join(AGGREGATES)}")
     published = REFERENCES[reference] if reference else None
-    return "\n".join(table(rows, m, row_fields, column_fields, published, std_scale) for m in metrics)
+    return "\n".join(table(rows, m, row_fields, column_fields, published, std_scale, aggregate) for m in metrics)
 
 
 def plot_against(
