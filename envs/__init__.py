@@ -9,16 +9,41 @@ it must provide is `envs.core.ConstrainedEnv` (and `ContinuousEnv` or `TabularEn
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import inspect
 import os
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
-from envs.core import ConstrainedEnv, ContinuousEnv, State, TabularEnv, lane_values, on_lane
-from envs.gridworld import GridMap, Gridworld, MapError, make_gridworld, parse_map
-from envs.highway import Highway
 from envs.mujoco_options import BACKENDS, IMPLS, LINE_SEARCHES, MUJOCO_TASKS, SOLVER_LOOPS, mujoco_options
-from envs.point_ledge import PointLedge
-from envs.point_wall import PointWall
+
+if TYPE_CHECKING:
+    from envs.core import ConstrainedEnv
+
+# The package's classes and helpers, imported on first use (`__getattr__`), so that importing `envs`
+# (the registry, the CLI's choices) does not start JAX: name -> its module
+LAZY = {
+    "ConstrainedEnv": "envs.core", "ContinuousEnv": "envs.core", "State": "envs.core", "TabularEnv": "envs.core",
+    "lane_values": "envs.core", "on_lane": "envs.core", "GridMap": "envs.gridworld", "Gridworld": "envs.gridworld",
+    "MapError": "envs.gridworld", "make_gridworld": "envs.gridworld", "parse_map": "envs.gridworld",
+    "Highway": "envs.highway", "PointLedge": "envs.point_ledge", "PointWall": "envs.point_wall",
+}  # fmt: skip
+
+
+def __getattr__(name: str) -> Any:
+    if name not in LAZY:
+        raise AttributeError(f"module 'envs' has no attribute {name!r}")
+    return getattr(importlib.import_module(LAZY[name]), name)
+
+
+def lazy(name: str) -> Callable[..., Any]:
+    """A factory that imports `LAZY[name]` when it is first called (or inspected: `check_options`)."""
+
+    def factory(**options: Any) -> Any:
+        return __getattr__(name)(**options)
+
+    factory.target = name  # type: ignore[attr-defined]
+    return factory
+
 
 KINDS = ("tabular", "continuous")  # which solver family runs a task
 DEFAULT_CONSTRAINTS = "velocity"  # env.constraints when a run names none (highway's speed limit alone)
@@ -40,6 +65,8 @@ def use_plain_cpu_scheduler() -> None:
 def check_options(name: str, factory: Callable[..., Any], options: dict[str, Any]) -> None:
     """Refuse, in one sentence, an option that `factory` does not take (before calling it, so a
     TypeError raised inside an environment is never mistaken for a bad option)."""
+    if hasattr(factory, "target"):  # a `lazy` factory: the signature of what it builds
+        factory = __getattr__(factory.target)
     parameters = inspect.signature(factory).parameters
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
         return  # a factory taking **options checks them itself
@@ -109,11 +136,19 @@ def _make_mujoco(name: str) -> Callable[..., Any]:
 
 GRIDWORLD_LANE_OPTIONS = ("random_rate", "setting", "map_file")  # p_s and a map (of one size: `Gridworld`)
 
+
+def highway_costs(env: Any, observations: Any) -> dict[str, Any]:
+    """highway's constraints' costs of observations (`Highway.costs`), each reported apart."""
+    return env.costs(observations)
+
+
 _REGISTRY: dict[str, Entry] = {
-    "gridworld": Entry(make_gridworld, "tabular", gridworld_options, lane_options=GRIDWORLD_LANE_OPTIONS),
-    "point-wall": Entry(PointWall, "continuous", no_options),
-    "point-ledge": Entry(PointLedge, "continuous", point_ledge_options, lane_options=("noise_std",)),
-    "highway": Entry(Highway, "continuous", highway_options, lane_options=("noise_std",), cost_parts=Highway.costs),
+    "gridworld": Entry(lazy("make_gridworld"), "tabular", gridworld_options, lane_options=GRIDWORLD_LANE_OPTIONS),
+    "point-wall": Entry(lazy("PointWall"), "continuous", no_options),
+    "point-ledge": Entry(lazy("PointLedge"), "continuous", point_ledge_options, lane_options=("noise_std",)),
+    "highway": Entry(
+        lazy("Highway"), "continuous", highway_options, lane_options=("noise_std",), cost_parts=highway_costs
+    ),
 } | {
     name: Entry(_make_mujoco(name), "continuous", mujoco_options, lane_options=("noise_std",)) for name in MUJOCO_TASKS
 }

@@ -273,11 +273,11 @@ def test_uaicrl_program_lowers_on_each_contact_task(task, tmp_path):
     import jax
 
     from uaicrl_jax import experts, icrl, programs
-    from uaicrl_jax.runner import cli, train
+    from uaicrl_jax.runner import cli, commands, train
 
     expert_file = reference_expert(task, tmp_path / "expert.npz")
     args = cli.build_parser().parse_args(["train", "--env", task, "--expert", str(expert_file), *TINY_UAICRL])
-    config = cli.train_config(args)
+    config = commands.train_config(args)
     env = train.make_env(config)
     config = programs.resolved(config)
     arrays, _, _ = experts.load_or_make(env, config.expert.path, config.expert.episodes, config.expert.seed)

@@ -121,3 +121,20 @@ def mermaid(graph: dict[str, set[str]]) -> str:
 
 if __name__ == "__main__":  # python -m tests.test_layout: the graph that docs/architecture.md shows
     print(mermaid(import_graph()))
+
+
+def test_the_command_line_parses_without_starting_jax():
+    """`uaicrl --help` and a command's parsing import neither JAX nor the heavy modules: they start
+    only once a command runs (`runner.commands`); `import envs` (its registry) does not either."""
+    script = (
+        "import sys\n"
+        "from uaicrl_jax.runner.cli import build_parser\n"
+        "parser = build_parser()\n"
+        "parser.format_help()\n"
+        "parser.parse_args(['train', '--env', 'highway', '--method', 'uaicrl'])\n"
+        "heavy = sorted(m for m in ('jax', 'flax', 'optax', 'matplotlib', 'mujoco') if m in sys.modules)\n"
+        "print(','.join(heavy))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == ""
