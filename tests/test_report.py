@@ -104,3 +104,15 @@ def test_the_iqm_table(tmp_path, capsys):
     assert "| uaicrl | 0.050 [0.000, " in text  # uaicrl's 0.1, 0.3, 0, 0: the middle two, 0 and 0.1
     assert main(["report", str(sweep), "--aggregate", "median"]) == 2
     assert "aggregate 'median' is not one of mean, iqm" in capsys.readouterr().err
+
+
+def test_an_existing_output_file_is_kept_unless_overwrite(tmp_path, capsys):
+    sweep = write_sweep(tmp_path)
+    mine = tmp_path / "notes.md"
+    mine.write_text("my notes")
+    assert main(["report", str(sweep), "--out", str(mine)]) == 2
+    assert mine.read_text() == "my notes" and "pass --overwrite" in capsys.readouterr().err
+    assert main(["report", str(sweep), "--out", str(mine), "--overwrite"]) == 0
+    assert mine.read_text().startswith("**feasible_reward**")
+    assert main(["bench", "env", "--env", "point-wall", "--json", str(mine)]) == 2  # refused before measuring
+    assert mine.read_text().startswith("**feasible_reward**")

@@ -59,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
 def run_bench(args: argparse.Namespace) -> None:
     from uaicrl_jax.runner import bench
 
+    if args.json:  # refused before minutes of measuring, not after
+        free_output(args.json, args.overwrite)
     if args.target == "icrl":
         if not learns_cost(args.method):
             methods = ", ".join(ICRL_METHODS)
@@ -277,6 +279,9 @@ def run_report(args: argparse.Namespace) -> None:
 
     if bool(args.against) != bool(args.plot):
         raise ConfigError("--against FIELD and --plot FILE.png go together")
+    for path in (args.out, args.plot, args.curves):
+        if path:
+            free_output(path, args.overwrite)
     rows = report.read_results(Path(args.sweep_dir))
     text = report.report(rows, args.metrics, args.rows, args.columns, args.reference, args.std_scale, args.aggregate)
     print(text)

@@ -85,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--aggregate", default="mean", help="over seeds: mean (± std, the default) or iqm (interquartile mean, 95%% CI)"
     )
     report.add_argument("--out", help="also write the tables to this markdown file")
+    report.add_argument("--overwrite", action="store_true", help="replace existing --out, --plot, --curves files")
     report.add_argument("--against", help="a numeric field: draw each metric against it into --plot")
     report.add_argument("--plot", help="the PNG of --against")
     report.add_argument("--curves", help="draw the training curves into this PNG")
@@ -131,6 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="MJX's implementation: jax (its own code) or warp (MuJoCo Warp's kernels; needs warp-lang)",
     )
     bench_env.add_argument("--json", help="write the result here (default: print it)")
+    bench_env.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     bench_train = bench.add_parser("train", help="PPO-Lag / DLPO training throughput, Brax PPO beside it")
     bench_train.add_argument("--env", required=True, help="a MuJoCo task, e.g. blocked-halfcheetah")
     bench_train.add_argument(
@@ -145,6 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_train.add_argument("--compare-brax", action="store_true", help="also time Brax's PPO on the same env")
     bench_train.add_argument("--impl", default="jax", choices=envs.IMPLS, help="MJX's implementation (jax)")
     bench_train.add_argument("--json", help="write the result here (default: print it)")
+    bench_train.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     bench_icrl = bench.add_parser("icrl", help="time of each phase of an ICRL iteration")
     bench_icrl.add_argument("--env", required=True, help="a task, e.g. blocked-halfcheetah or gridworld")
     bench_icrl.add_argument("--method", default="uaicrl", help="an ICRL-family method (default: uaicrl)")
@@ -154,4 +157,5 @@ def build_parser() -> argparse.ArgumentParser:
     bench_icrl.add_argument("--repeats", type=int, default=2, help="timed runs per phase; the best is reported (2)")
     bench_icrl.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override")
     bench_icrl.add_argument("--json", help="write the result here (default: print it)")
+    bench_icrl.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     return parser
