@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
+import importlib
+import importlib.util
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +37,40 @@ def gridworld_flags(args: argparse.Namespace) -> dict[str, Any]:
             "env.map_file": args.map_file}  # fmt: skip
 
 
+def import_file(path: Path) -> None:
+    """Run the .py file at `path` as a module, once per process (a second --import of it is a no-op)."""
+    name = "uaicrl_import_" + hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:12]
+    if name in sys.modules:
+        return
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
+
+
+def load_imports(sources: list[str]) -> None:
+    """Run each --import: a .py file or a module by name; one that is not there is refused."""
+    for source in sources:
+        if source.endswith(".py"):
+            if not Path(source).is_file():
+                raise ConfigError(f"--import {source!r}: no such file")
+            import_file(Path(source))
+            continue
+        try:
+            importlib.import_module(source)
+        except ModuleNotFoundError as error:
+            if not source.startswith(error.name or "?"):  # a module that the imported one needs is missing
+                raise
+            raise ConfigError(f"--import {source!r}: no module of that name (give a .py file or a module)") from None
+
+
 def run(args: argparse.Namespace) -> int:
     """Carry out the parsed command; its exit status (a sweep's may be 75: partial)."""
+    load_imports(args.imports)
     if args.command == "train":
         train(train_config(args))
     elif args.command == "expert":

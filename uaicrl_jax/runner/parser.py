@@ -26,6 +26,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="uaicrl", description="Inverse constrained RL with uncertainty (UAICRL) in JAX"
     )
+    parser.add_argument(
+        "--import", dest="imports", action="append", default=[], metavar="FILE_OR_MODULE",
+        help="a .py file or a module to run first: its envs.register / constraints.register calls add your own "
+        "tasks and models (docs/extending.md); may be repeated",
+    )  # fmt: skip
     commands = parser.add_subparsers(dest="command", required=True)
 
     run = commands.add_parser("train", help="train a method; all seeds in one compiled program")
