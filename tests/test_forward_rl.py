@@ -193,6 +193,14 @@ def test_gaussian_policy_log_prob_and_entropy_match_the_closed_forms():
     samples = 0.1 + jnp.exp(log_std) * jax.random.normal(jax.random.key(1), (200_000, 3))
     monte_carlo_entropy = -float(jnp.mean(gaussian_log_prob(jnp.full(3, 0.1), log_std, samples)))
     assert float(gaussian_entropy(log_std)) == pytest.approx(monte_carlo_entropy, rel=1e-2)
+    # and distrax's diagonal Gaussian, the library we would otherwise call (docs/architecture.md)
+    import distrax
+
+    reference = distrax.MultivariateNormalDiag(jnp.full(3, 0.1), jnp.exp(log_std))
+    np.testing.assert_allclose(
+        gaussian_log_prob(jnp.full(3, 0.1), log_std, samples[:50]), reference.log_prob(samples[:50]), rtol=1e-5
+    )
+    assert float(gaussian_entropy(log_std)) == pytest.approx(float(reference.entropy()), rel=1e-6)
 
 
 def test_a_tanh_mean_lies_inside_the_action_box_whatever_the_head_says():

@@ -366,6 +366,8 @@ def test_the_learned_constraint_is_exported_and_loads_with_the_costs_the_run_mea
     assert costs.shape == (len(arrays["actions"]),) and ((0 <= costs) & (costs <= 1)).all()
     assert np.mean(costs) == pytest.approx(logged["1"], rel=1e-4)
     assert np.mean(load_constraint(out, seed=0).cost(*steps)) == pytest.approx(logged["0"], rel=1e-4)
+    with pytest.raises(AssertionError, match="shape"):  # point-wall observes 2 features, acts with 1
+        learned.cost(steps[0][:, :1], steps[1], steps[2])
 
     file = tmp_path / "constraint.npz"
     assert main(["export-constraint", str(out), "--seed", "1", "--out", str(file)]) == 0

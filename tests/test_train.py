@@ -171,3 +171,25 @@ def test_the_resolve_protocol_is_refused_where_it_does_not_apply():
         validate(method_config("ppo-lag", ["loop.resolve_updates=10", "env.name=point-wall"]))
     with pytest.raises(ConfigError, match="loop.resolve_updates=-1 is outside >= 0"):
         validate(method_config("icrl", ["loop.resolve_updates=-1", "env.name=point-wall"]))
+
+
+def test_a_gridworld_constraint_exports_and_prices_each_cell_as_the_run_does(tmp_path):
+    """`load_constraint` of a Gridworld run, given each cell's observation, prices entering it as
+    the program's own cost map does (`icrl.Program.learned_cost`), from the run and from the file."""
+    import jax
+
+    from uaicrl_jax import load_constraint
+    from uaicrl_jax.runner.constraint_export import export
+
+    out = tmp_path / "r"
+    config = tiny(out)
+    train(config, log=quiet)
+    learned = export(out, tmp_path / "c.npz", seed=1)
+    env = learned.env
+    expected = programs.build(config, env).learned_cost(learned.params)
+    entered = jax.vmap(env.observe)(np.arange(env.num_states))  # each cell's observation
+    anywhere = np.zeros(len(entered), np.int32)  # the Gridworld's model reads the entered cell alone
+    costs = np.asarray(learned.cost(entered, anywhere, entered))
+    np.testing.assert_allclose(costs, np.asarray(expected), rtol=1e-5, atol=1e-6)
+    from_file = load_constraint(tmp_path / "c.npz")
+    np.testing.assert_array_equal(np.asarray(from_file.cost(entered, anywhere, entered)), costs)

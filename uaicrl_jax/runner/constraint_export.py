@@ -12,9 +12,12 @@ import json
 from pathlib import Path
 from typing import Any
 
+import chex
 import jax
+import jax.numpy as jnp
 import numpy as np
 
+import envs
 from uaicrl_jax import __version__, methods
 from uaicrl_jax.config import ConfigError, TrainConfig, from_dict
 from uaicrl_jax.files import replace_atomically
@@ -28,7 +31,8 @@ FORMAT = "uaicrl-constraint-1"
 class LearnedConstraint:
     """A trained constraint model: `cost(obs, action, next_obs)` (..., D), (..., A), (..., D) -> (...,),
     the cost the run's policy paid for a step (1 - p(feasible); the model sees the env's
-    `constraint_inputs`: the state a step enters, and on the continuous tasks its action)."""
+    `constraint_inputs`: the state a step enters, and on the continuous tasks its action). On a
+    tabular task an action is its index, (...,). Shapes that do not fit the task fail chex's checks."""
 
     env: Any
     model: Any
@@ -36,6 +40,11 @@ class LearnedConstraint:
     meta: dict
 
     def cost(self, obs: jax.Array, action: jax.Array, next_obs: jax.Array) -> jax.Array:
+        obs, action, next_obs = (jnp.asarray(x, jnp.float32) for x in (obs, action, next_obs))
+        chex.assert_shape(obs, (..., self.env.observation_size))
+        chex.assert_equal_shape([obs, next_obs])
+        actions = obs.shape[:-1] if envs.is_tabular(self.env) else (*obs.shape[:-1], self.env.action_size)
+        chex.assert_shape(action, actions)  # a tabular task's action is an index
         return self.model.cost(self.params, *self.env.constraint_inputs(obs, action, next_obs))
 
     __call__ = cost
