@@ -26,6 +26,7 @@ LAZY = {
     "lane_values": "envs.core", "on_lane": "envs.core", "GridMap": "envs.gridworld", "Gridworld": "envs.gridworld",
     "MapError": "envs.gridworld", "make_gridworld": "envs.gridworld", "parse_map": "envs.gridworld",
     "Highway": "envs.highway", "PointLedge": "envs.point_ledge", "PointWall": "envs.point_wall",
+    "BraxTask": "envs.brax_task",
 }  # fmt: skip
 
 
@@ -217,6 +218,7 @@ def make(name: str, **options: Any) -> Any:
 
 
 __all__ = [
+    "BraxTask",
     "IMPLS",
     "KINDS",
     "LINE_SEARCHES",

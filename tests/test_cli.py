@@ -112,3 +112,46 @@ def test_bench_icrl_times_the_phases_of_a_gridworld_iteration(tmp_path, capsys):
     # per seed: the 3 demonstrations, and the replay buffer's 200 slots (the default) as nominal ones
     assert result["fitted_trajectories"] == {"expert": 3, "nominal": 200}
     assert "iterations would take about" in capsys.readouterr().out
+
+
+class FakeWandb:
+    """The part of the wandb package that `--wandb` calls, recording what it is given."""
+
+    def __init__(self):
+        self.inits, self.logged, self.summary, self.finished = [], [], {}, False
+
+    def init(self, **kwargs):
+        self.inits.append(kwargs)
+        return self
+
+    def log(self, row, step):
+        self.logged.append((step, row))
+
+    def finish(self):
+        self.finished = True
+
+
+def test_wandb_gets_the_config_every_iteration_per_seed_and_the_summary(tmp_path, monkeypatch, capsys):
+    import sys
+
+    fake = FakeWandb()
+    monkeypatch.setitem(sys.modules, "wandb", fake)
+    out = tmp_path / "r"
+    argv = ["train", "--seeds", "2", "--iterations", "2", "--set", "loop.eval_episodes=5", "--set", "expert.episodes=3"]
+    assert main([*argv, "--wandb", "my-project", "--out", str(out)]) == 0
+    (init,) = fake.inits
+    assert init["project"] == "my-project" and init["resume"] == "allow" and init["config"]["method"] == "icrl"
+    assert init["dir"] == str(out) and (out / "wandb").is_dir()
+    assert [step for step, _ in fake.logged] == [1, 2]
+    step, row = fake.logged[-1]
+    for seed in (0, 1):
+        assert f"seed-{seed}/train/violation_rate" in row
+    assert row["train/violation_rate"] == pytest.approx(
+        (row["seed-0/train/violation_rate"] + row["seed-1/train/violation_rate"]) / 2
+    )
+    results = json.loads((out / "results.json").read_text())
+    assert fake.summary == {name: value["mean"] for name, value in results["summary"].items()} and fake.finished
+    monkeypatch.setitem(sys.modules, "wandb", None)  # not installed
+    assert main([*argv, "--wandb", "p", "--out", str(tmp_path / "s")]) == 2
+    assert "--wandb needs the wandb package: pip install 'uaicrl-jax[wandb]'" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()

@@ -76,3 +76,45 @@ def test_a_task_from_a_file_trains_from_the_command_line(tmp_path, capsys):
     assert f"--import {str(tmp_path / 'nowhere.py')!r}: no such file" in capsys.readouterr().err
     assert main(["--import", "no_such_module_here", *argv]) == 2
     assert "--import 'no_such_module_here': no module of that name" in capsys.readouterr().err
+
+
+def slide_env():
+    """A Brax `Env` without physics: x moves by 0.1 a, is paid its progress, and reports the cost
+    1 beyond x = 0.35 in its state's info (as a user's Brax env would)."""
+    from brax.envs.base import Env
+    from brax.envs.base import State as BraxState
+
+    class Slide(Env):
+        observation_size = property(lambda self: 1)
+        action_size = property(lambda self: 1)
+        backend = property(lambda self: "none")
+
+        def reset(self, rng):
+            zero = jnp.zeros(())
+            return BraxState(pipeline_state=None, obs=jnp.zeros(1), reward=zero, done=zero, info={"cost": zero})
+
+        def step(self, state, action):
+            x = state.obs + 0.1 * jnp.clip(action, -1.0, 1.0)
+            cost = (x[0] > 0.35).astype(jnp.float32)
+            return state.replace(obs=x, reward=x[0] - state.obs[0], info={"cost": cost})
+
+    return Slide()
+
+
+def test_a_brax_env_with_its_cost_in_info_is_a_task_that_trains(tmp_path):
+    task = envs.BraxTask(slide_env(), "brax-slide", horizon=10)
+    forward = lambda key, state: jnp.ones(1)  # noqa: E731
+    traj = jax.jit(lambda key: rollout_episodes(task, forward, key, 2, 12))(jax.random.PRNGKey(0))
+    np.testing.assert_allclose(traj.cost[0], [0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 0, 0])  # x = 0.4 .. 1.0, then ended
+    np.testing.assert_allclose(traj.truncated[0], [0] * 9 + [1, 0, 0])
+    assert float(traj.valid[0].sum()) == 10.0
+    with pytest.raises(ValueError, match="reports no 'danger' in its state's info or metrics .info has cost."):
+        rollout_episodes(
+            envs.BraxTask(slide_env(), "brax-slide", cost_key="danger"), forward, jax.random.PRNGKey(0), 1, 2
+        )
+    if "brax-slide" not in envs.names():
+        envs.register("brax-slide", lambda **options: envs.BraxTask(slide_env(), "brax-slide", horizon=10))
+    config = method_config("ppo-lag", ["env.name=brax-slide", *TINY[:3], "loop.iterations=2", "loop.eval_episodes=4",
+                                       f"out={tmp_path / 'run'}"])  # fmt: skip
+    results = train(config)
+    assert results["env"] == "brax-slide" and np.isfinite(results["per_seed"][0]["feasible_reward"])

@@ -433,7 +433,8 @@ def test_file_system_faults_get_one_sentence_and_keep_what_was_written(tmp_path,
     def no_space(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(np, "savez", no_space)
+    monkeypatch.setattr(np, "savez", no_space)  # a full disk fails either writer (expert files are compressed)
+    monkeypatch.setattr(np, "savez_compressed", no_space)
     capsys.readouterr()
     assert main(["expert", "--episodes", "3", "--out", str(expert), "--overwrite"]) == 1
     error = capsys.readouterr().err

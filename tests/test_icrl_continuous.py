@@ -42,6 +42,45 @@ TINY_FTG = ["--set", "ftg.hidden=16,16", "--set", "ftg.sampled_actions=4", "--se
 POINT_WALL_EXPERT = pytest.mark.xdist_group("point-wall-expert")  # the tests of `expert_file`, on one worker
 
 
+def check_the_exported_constraint(out, method, expert_file, tmp_path):
+    """`load_constraint` of a run gives, on the demonstrations, the mean learned cost that the run's
+    last iteration logged for that seed; the file of `uaicrl export-constraint` gives the same costs
+    without the run directory; mismatches are refused in one sentence."""
+    import shutil
+
+    from uaicrl_jax import experts, load_constraint
+    from uaicrl_jax.config import ConfigError
+
+    arrays, _ = experts.load(expert_file)
+    steps = (arrays["observations"], arrays["actions"], arrays["next_observations"])
+    with open(out / "metrics.csv") as file:
+        logged = {
+            r["seed"]: float(r["constraint/cost_expert_steps"]) for r in csv.DictReader(file) if r["iteration"] == "2"
+        }
+    learned = load_constraint(out, seed=1)
+    costs = np.asarray(learned.cost(*steps))
+    assert costs.shape == (len(arrays["actions"]),) and ((0 <= costs) & (costs <= 1)).all()
+    assert np.mean(costs) == pytest.approx(logged["1"], rel=1e-4)
+    assert np.mean(load_constraint(out, seed=0).cost(*steps)) == pytest.approx(logged["0"], rel=1e-4)
+    with pytest.raises(AssertionError, match="shape"):  # point-wall observes 2 features, acts with 1
+        learned.cost(steps[0][:, :1], steps[1], steps[2])
+
+    file = tmp_path / "constraint.npz"
+    assert main(["export-constraint", str(out), "--seed", "1", "--out", str(file)]) == 0
+    shutil.rmtree(out)  # the file alone rebuilds the model
+    exported = load_constraint(file)
+    assert exported.meta["seed"] == 1 and exported.meta["method"] == method and exported.meta["iteration"] == 2
+    np.testing.assert_array_equal(np.asarray(exported.cost(*steps)), costs)
+    assert main(["export-constraint", str(out), "--out", str(file)]) == 2  # exists: needs --overwrite
+    with pytest.raises(ConfigError, match="holds seed 1's constraint, not seed 0's"):
+        load_constraint(file, seed=0)
+    with np.load(file) as stored:
+        kept = {name: stored[name] for name in stored.files if "Dense_0" not in name or "bias" not in name}
+    np.savez(tmp_path / "cut.npz", **kept)
+    with pytest.raises(ConfigError, match="does not fit the model it records: it lacks .*Dense_0.*bias"):
+        load_constraint(tmp_path / "cut.npz")
+
+
 @POINT_WALL_EXPERT
 @pytest.mark.parametrize("method", ["icrl", "bc2l", "gacl", "vicrl", "uaicrl", "uaicrl-nrs", "uaicrl-nda"])
 def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp_path, capsys):
@@ -78,6 +117,8 @@ def test_each_method_runs_the_loop_on_a_continuous_task(method, expert_file, tmp
         lines = capsys.readouterr().out.splitlines()
         assert "the run's own icrl forward solver, 2 updates on each seed's learned cost," in lines
         assert sum(line.startswith(("seed 0: violation rate", "seed 1: violation rate")) for line in lines) == 2
+    if method in ("icrl", "uaicrl"):  # their learned constraints as artifacts (runner.constraint_export)
+        check_the_exported_constraint(out, method, expert_file, tmp_path)
 
 
 def assert_resolve_protocol_is_a_fresh_solve(out, results: dict) -> None:
@@ -338,51 +379,6 @@ def test_the_std_reset_starts_each_forward_step_at_the_initial_std(reset):
     after, _, _ = program.forward(solver, state.constraint_params, None, None)
     log_std = float(after.params.policy["params"]["log_std"][0])
     assert abs(log_std - (0.0 if reset else -3.0)) < 2 * config.ppo.learning_rate
-
-
-@POINT_WALL_EXPERT
-@pytest.mark.parametrize("method", ["icrl", "uaicrl"])
-def test_the_learned_constraint_is_exported_and_loads_with_the_costs_the_run_measured(method, expert_file, tmp_path):
-    """`load_constraint` of a run gives, on the demonstrations, the mean learned cost that the run's
-    last iteration logged for that seed; the file of `uaicrl export-constraint` gives the same costs
-    without the run directory; mismatches are refused in one sentence."""
-    import shutil
-
-    from uaicrl_jax import experts, load_constraint
-    from uaicrl_jax.config import ConfigError
-
-    out = tmp_path / "run"
-    argv = ["train", "--env", "point-wall", "--method", method, "--expert", str(expert_file), "--seeds", "2",
-            "--iterations", "2", "--out", str(out), *TINY_PPO, *TINY_LOOP, *TINY_FTG]  # fmt: skip
-    assert main(argv) == 0
-    arrays, _ = experts.load(expert_file)
-    steps = (arrays["observations"], arrays["actions"], arrays["next_observations"])
-    with open(out / "metrics.csv") as file:
-        logged = {
-            r["seed"]: float(r["constraint/cost_expert_steps"]) for r in csv.DictReader(file) if r["iteration"] == "2"
-        }
-    learned = load_constraint(out, seed=1)
-    costs = np.asarray(learned.cost(*steps))
-    assert costs.shape == (len(arrays["actions"]),) and ((0 <= costs) & (costs <= 1)).all()
-    assert np.mean(costs) == pytest.approx(logged["1"], rel=1e-4)
-    assert np.mean(load_constraint(out, seed=0).cost(*steps)) == pytest.approx(logged["0"], rel=1e-4)
-    with pytest.raises(AssertionError, match="shape"):  # point-wall observes 2 features, acts with 1
-        learned.cost(steps[0][:, :1], steps[1], steps[2])
-
-    file = tmp_path / "constraint.npz"
-    assert main(["export-constraint", str(out), "--seed", "1", "--out", str(file)]) == 0
-    shutil.rmtree(out)  # the file alone rebuilds the model
-    exported = load_constraint(file)
-    assert exported.meta["seed"] == 1 and exported.meta["method"] == method and exported.meta["iteration"] == 2
-    np.testing.assert_array_equal(np.asarray(exported.cost(*steps)), costs)
-    assert main(["export-constraint", str(out), "--out", str(file)]) == 2  # exists: needs --overwrite
-    with pytest.raises(ConfigError, match="holds seed 1's constraint, not seed 0's"):
-        load_constraint(file, seed=0)
-    with np.load(file) as stored:
-        kept = {name: stored[name] for name in stored.files if "Dense_0" not in name or "bias" not in name}
-    np.savez(tmp_path / "cut.npz", **kept)
-    with pytest.raises(ConfigError, match="does not fit the model it records: it lacks .*Dense_0.*bias"):
-        load_constraint(tmp_path / "cut.npz")
 
 
 @POINT_WALL_EXPERT

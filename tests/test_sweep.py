@@ -84,6 +84,20 @@ def test_a_spec_includes_another_under_its_own_fields(tmp_path):
     assert [c.name for c in swept] == ["seeds=0", "seeds=1"] and swept[0].values["solver.gamma"] == 0.9
 
 
+def test_a_spec_imports_user_code_that_registers_its_task(tmp_path):
+    """`imports` (a path from the spec's folder, kept through an include) runs before the cells are
+    checked, so a cell may name a task that only the imported file registers."""
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "experiments" / "custom_task.py"
+    (tmp_path / "base.toml").write_text(f'imports = ["{example}"]\n[fixed]\n"env.name" = "corridor"\n')
+    (tmp_path / "spec.toml").write_text('include = "base.toml"\n[axes]\nmethod = ["ppo-lag", "icrl"]\n')
+    spec = sweep.load_spec(tmp_path / "spec.toml")
+    assert spec.imports == (str(example),)
+    planned = sweep.plan(tmp_path / "spec.toml", tmp_path / "out")
+    assert [config.env.name for config in planned.configs] == ["corridor", "corridor"]
+
+
 @pytest.mark.parametrize(
     "text, message",
     [
@@ -100,6 +114,8 @@ def test_a_spec_includes_another_under_its_own_fields(tmp_path):
         ('include = "bad.toml"\n[axes]\nmethod = ["icrl"]\n', "includes a spec that includes it"),
         ('include = "none.toml"\n', "none.toml' is not a readable TOML file"),
         ("include = 3\n", "include = 3 in"),
+        ('imports = "mine.py"\n[axes]\nmethod = ["icrl"]\n', "imports = 'mine.py' in"),
+        ('imports = ["nowhere.py"]\n[axes]\nmethod = ["icrl"]\n', "nowhere.py': no such file"),
     ],
 )
 def test_a_bad_spec_gets_one_sentence_before_anything_runs(tmp_path, capsys, text, message):

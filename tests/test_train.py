@@ -80,29 +80,40 @@ def tensorboard_scalars(folder: Path) -> dict[tuple[str, int], float]:
     return scalars
 
 
-def test_a_run_logs_its_compile_its_eta_and_tensorboard_scalars_per_seed_and_their_mean(tmp_path):
-    lines = []
-    train(tiny(tmp_path / "r"), log=lines.append)
+TINY_RUN = pytest.mark.xdist_group("tiny-run")  # the tests of `tiny_run`, on one worker that trains it once
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """The tiny ICRL run, uninterrupted: (its directory, its results, its printed lines)."""
+    out, lines = tmp_path_factory.mktemp("tiny") / "full", []
+    return out, train(tiny(out), log=lines.append), lines
+
+
+@TINY_RUN
+def test_a_run_logs_its_compile_its_eta_and_tensorboard_scalars_per_seed_and_their_mean(tiny_run):
+    out, _, lines = tiny_run
     assert lines[lines.index("compiling 2 iterations per call ...") + 1].startswith("compiling 2 iterations per call: ")
     iteration_lines = [line for line in lines if line.startswith("iter ")]
     assert len(iteration_lines) == 2 and " eta " in iteration_lines[0] and " eta " not in iteration_lines[1]
-    with (tmp_path / "r" / "metrics.csv").open() as file:
+    with (out / "metrics.csv").open() as file:
         rows = list(csv.DictReader(file))
     for seed in (0, 1):
-        logged = tensorboard_scalars(tmp_path / "r" / "tensorboard" / f"seed-{seed}")
+        logged = tensorboard_scalars(out / "tensorboard" / f"seed-{seed}")
         mine = [row for row in rows if int(row["seed"]) == seed]
         assert {step for _, step in logged} == {1, 2, 3, 4}
         for row in mine:
             assert logged[("train/violation_rate", int(row["iteration"]))] == pytest.approx(
                 float(row["train/violation_rate"]), rel=1e-5, abs=1e-6
             )
-    mean = tensorboard_scalars(tmp_path / "r" / "tensorboard" / "mean")
+    mean = tensorboard_scalars(out / "tensorboard" / "mean")
     last = [float(row["constraint/loss"]) for row in rows if row["iteration"] == "4"]
     assert mean[("constraint/loss", 4)] == pytest.approx(np.mean(last), rel=1e-4)
 
 
-def test_resume_after_interruption_gives_the_uninterrupted_result(tmp_path):
-    reference = train(tiny(tmp_path / "full"), log=quiet)
+@TINY_RUN
+def test_resume_after_interruption_gives_the_uninterrupted_result(tmp_path, tiny_run):
+    full, reference, _ = tiny_run
 
     def interrupt(iteration, _):
         raise KeyboardInterrupt
@@ -115,10 +126,10 @@ def test_resume_after_interruption_gives_the_uninterrupted_result(tmp_path):
     assert first["sessions"] == 1 and 0 < first["iterations"] == first["timed_iterations"] < 4
     resumed = train(tiny(tmp_path / "cut", "resume=true"), log=quiet)
     assert resumed == reference
-    assert (tmp_path / "cut" / "metrics.csv").read_text() == (tmp_path / "full" / "metrics.csv").read_text()
+    assert (tmp_path / "cut" / "metrics.csv").read_text() == (full / "metrics.csv").read_text()
     for folder in ("seed-0", "seed-1", "mean"):  # the purge drops what the killed process logged past its checkpoint
-        cut, full = (tensorboard_scalars(tmp_path / run / "tensorboard" / folder) for run in ("cut", "full"))
-        assert cut.keys() == full.keys() and all(cut[key] == pytest.approx(full[key], abs=1e-6) for key in full)
+        cut, whole = (tensorboard_scalars(run / "tensorboard" / folder) for run in (tmp_path / "cut", full))
+        assert cut.keys() == whole.keys() and all(cut[key] == pytest.approx(whole[key], abs=1e-6) for key in whole)
     # timing.json covers both processes, and resuming the finished run keeps it
     both = timing()
     assert both["sessions"] == 2 and both["iterations"] == both["timed_iterations"] == 4
@@ -173,7 +184,8 @@ def test_the_resolve_protocol_is_refused_where_it_does_not_apply():
         validate(method_config("icrl", ["loop.resolve_updates=-1", "env.name=point-wall"]))
 
 
-def test_a_gridworld_constraint_exports_and_prices_each_cell_as_the_run_does(tmp_path):
+@TINY_RUN
+def test_a_gridworld_constraint_exports_and_prices_each_cell_as_the_run_does(tmp_path, tiny_run):
     """`load_constraint` of a Gridworld run, given each cell's observation, prices entering it as
     the program's own cost map does (`icrl.Program.learned_cost`), from the run and from the file."""
     import jax
@@ -181,12 +193,10 @@ def test_a_gridworld_constraint_exports_and_prices_each_cell_as_the_run_does(tmp
     from uaicrl_jax import load_constraint
     from uaicrl_jax.runner.constraint_export import export
 
-    out = tmp_path / "r"
-    config = tiny(out)
-    train(config, log=quiet)
+    out = tiny_run[0]
     learned = export(out, tmp_path / "c.npz", seed=1)
     env = learned.env
-    expected = programs.build(config, env).learned_cost(learned.params)
+    expected = programs.build(tiny(out), env).learned_cost(learned.params)
     entered = jax.vmap(env.observe)(np.arange(env.num_states))  # each cell's observation
     anywhere = np.zeros(len(entered), np.int32)  # the Gridworld's model reads the entered cell alone
     costs = np.asarray(learned.cost(entered, anywhere, entered))

@@ -4,11 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
-import importlib
-import importlib.util
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -18,8 +14,9 @@ import envs
 from uaicrl_jax import experts, methods
 from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, assign, from_dict, method_defaults, override, validate
 from uaicrl_jax.presets import icrl_preset, preset
+from uaicrl_jax.runner.imports import load_imports
 from uaicrl_jax.runner.parser import ICRL_METHODS, build_parser
-from uaicrl_jax.runner.train import TrainingError, load_run_config, make_env, train
+from uaicrl_jax.runner.train import TrainingError, default_out, load_run_config, make_env, train
 
 # Table B.1: 10 HalfCheetah, 50 the other MuJoCo tasks; the authors' HighD configs: 100
 EXPERT_EPISODES = {"blocked-halfcheetah": 10, "highway": 100}
@@ -37,42 +34,11 @@ def gridworld_flags(args: argparse.Namespace) -> dict[str, Any]:
             "env.map_file": args.map_file}  # fmt: skip
 
 
-def import_file(path: Path) -> None:
-    """Run the .py file at `path` as a module, once per process (a second --import of it is a no-op)."""
-    name = "uaicrl_import_" + hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:12]
-    if name in sys.modules:
-        return
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    try:
-        spec.loader.exec_module(module)
-    except BaseException:
-        del sys.modules[name]
-        raise
-
-
-def load_imports(sources: list[str]) -> None:
-    """Run each --import: a .py file or a module by name; one that is not there is refused."""
-    for source in sources:
-        if source.endswith(".py"):
-            if not Path(source).is_file():
-                raise ConfigError(f"--import {source!r}: no such file")
-            import_file(Path(source))
-            continue
-        try:
-            importlib.import_module(source)
-        except ModuleNotFoundError as error:
-            if not source.startswith(error.name or "?"):  # a module that the imported one needs is missing
-                raise
-            raise ConfigError(f"--import {source!r}: no module of that name (give a .py file or a module)") from None
-
-
 def run(args: argparse.Namespace) -> int:
     """Carry out the parsed command; its exit status (a sweep's may be 75: partial)."""
     load_imports(args.imports)
     if args.command == "train":
-        train(train_config(args))
+        run_train(args)
     elif args.command == "expert":
         run_expert(args)
     elif args.command == "sweep":
@@ -90,6 +56,20 @@ def run(args: argparse.Namespace) -> int:
     else:
         run_bench(args)
     return 0
+
+
+def run_train(args: argparse.Namespace) -> None:
+    """`uaicrl train`; with --wandb its metrics also go to that W&B project."""
+    config = train_config(args)
+    if not args.wandb:
+        train(config)
+        return
+    from uaicrl_jax.runner.wandb_log import WandbLog
+
+    if not config.out:
+        config = dataclasses.replace(config, out=str(default_out(config)))
+    logger = WandbLog(args.wandb, config)
+    logger.finish(train(config, on_chunk=logger))
 
 
 def run_bench(args: argparse.Namespace) -> None:

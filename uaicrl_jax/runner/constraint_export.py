@@ -61,10 +61,9 @@ def fill_by_name(template: Any, arrays: dict[str, np.ndarray], where: str) -> An
     paths = named_leaves(template)
     missing, extra = sorted(set(paths) - set(arrays)), sorted(set(arrays) - set(paths))
     if missing or extra:
-        found = [f"it lacks {', '.join(missing[:3])}"] * bool(missing) + [
-            f"it has no place for {', '.join(extra[:3])}"
-        ] * bool(extra)
-        raise ConfigError(f"{where} does not fit the model it records: {'; '.join(found)}")
+        lacks = [f"it lacks {', '.join(missing[:3])}"] if missing else []
+        spare = [f"it has no place for {', '.join(extra[:3])}"] if extra else []
+        raise ConfigError(f"{where} does not fit the model it records: {'; '.join(lacks + spare)}")
     for path, leaf in paths.items():
         if arrays[path].shape != leaf.shape:
             raise ConfigError(f"{where}: {path} has shape {arrays[path].shape}, the model's is {leaf.shape}")

@@ -83,24 +83,33 @@ def progress_line(iteration: int, total: int, sps: float, chunk_metrics: dict[st
 
 class TensorBoardLog:
     """RUN/tensorboard/: an event file per seed (seed-<seed>/) and one of the seed mean (mean/),
-    a scalar series per metric by iteration, for `tensorboard --logdir RUN/tensorboard`. A resumed
-    run purges the events past its checkpoint, as metrics.csv drops their rows."""
+    a scalar series per metric by iteration, for `tensorboard --logdir RUN/tensorboard`. Each
+    iteration's metrics are one event (a third of the size of an event per scalar). A resumed run
+    starts its files with a session start at its first iteration, which tells TensorBoard to drop
+    what an earlier process logged from there on, as metrics.csv drops those rows."""
 
     def __init__(self, folder: Path, seeds: list[int], first_iteration: int = 1):
-        from tensorboardX import SummaryWriter  # brax's dependency; imported only when a run logs
+        from tensorboardX import FileWriter  # brax's dependency too; imported only when a run logs
+        from tensorboardX.proto.event_pb2 import Event, SessionLog
 
-        purge = first_iteration if first_iteration > 1 else None
         names = [f"seed-{seed}" for seed in seeds] + ["mean"]
-        self.writers = [SummaryWriter(str(folder / name), purge_step=purge) for name in names]
+        self.writers = [FileWriter(str(folder / name)) for name in names]
+        if first_iteration > 1:
+            for writer in self.writers:
+                writer.add_event(Event(step=first_iteration, session_log=SessionLog(status=SessionLog.START)))
 
     def append(self, first_iteration: int, chunk_metrics: dict[str, np.ndarray]) -> None:
         """chunk_metrics: name -> (seeds, iterations) array; the first column is `first_iteration`."""
-        for name, values in sorted(chunk_metrics.items()):
-            rows = np.concatenate([values, np.mean(values, axis=0, keepdims=True)])
-            for writer, row in zip(self.writers, rows):
-                for step, value in enumerate(row, start=first_iteration):
-                    writer.add_scalar(name, float(value), step)
-        for writer in self.writers:
+        from tensorboardX.proto.summary_pb2 import Summary
+
+        names = sorted(chunk_metrics)
+        table = np.stack([chunk_metrics[name] for name in names])  # (metrics, seeds, iterations)
+        table = np.concatenate([table, table.mean(axis=1, keepdims=True)], axis=1)  # the mean as a last row
+        for row, writer in enumerate(self.writers):
+            for column in range(table.shape[2]):
+                step = zip(names, table[:, row, column])
+                values = [Summary.Value(tag=name, simple_value=float(value)) for name, value in step]
+                writer.add_summary(Summary(value=values), first_iteration + column)
             writer.flush()
 
     def close(self) -> None:

@@ -40,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"one of {', '.join(METHODS)} (default: icrl on the Gridworld, ppo-lag on a continuous task)",
     )
     run.add_argument("--seeds", type=int, default=5, help="number of seeds, vmapped (default: 5)")
+    run.add_argument("--wandb", metavar="PROJECT", help="also log to this Weights & Biases project (the wandb extra)")
     run.add_argument("--seed", type=int, default=0, help="first seed; seeds are seed..seed+n-1 (default: 0)")
     run.add_argument(
         "--iterations", type=int, help="loop iterations; of ppo, ppo-lag, dlpo on MuJoCo: PPO updates (default: preset)"

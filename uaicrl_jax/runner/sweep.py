@@ -11,7 +11,10 @@ The spec names config fields as `--set` does (dotted):
     method = ["icrl", "uaicrl"]
     "env.random_rate" = [0.01, 0.05]
 
-A text value may name other fields of its cell: `"expert.path" = "experts/{env.name}-{env.noise_std}.npz"`.
+`imports = ["my_task.py"]` (files from the spec's folder, or module names) runs user code that
+registers tasks or models (`uaicrl --import`) in every process that plans the sweep, the remote
+workers included. A text value may name other fields of its cell:
+`"expert.path" = "experts/{env.name}-{env.noise_std}.npz"`.
 `include = "base.toml"` (a path from the spec's folder) starts from another spec: its [fixed] and
 [resources] under this spec's, its combine unless this one sets one, its [axes] unless this spec has
 an [axes] (an included axis over a field this spec fixes is dropped).
@@ -46,12 +49,13 @@ from typing import Any, Callable, Iterator
 import envs
 from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, method_defaults, validate, with_fields
 from uaicrl_jax.presets import preset
+from uaicrl_jax.runner.imports import load_imports
 
 CELL_NUMBERS = ("optimal_feasible_reward",)  # results.json numbers of a whole cell, repeated on its rows
 PARTIAL_EXIT = 75  # EX_TEMPFAIL: some cell stopped before its budget; run the sweep again
 COMBINES = ("product", "zip")
 PLACEHOLDER = re.compile(r"\{([^{}]+)\}")  # `{env.name}` in a text value: that field of the cell
-SPEC_KEYS = {"include", "combine", "fixed", "axes", "resources"}
+SPEC_KEYS = {"include", "imports", "combine", "fixed", "axes", "resources"}
 RESOURCES = {"cpus": int, "gpus": int, "timeout_min": int, "mem_gb": (int, float), "partition": str}
 
 
@@ -61,6 +65,7 @@ class Spec:
     axes: dict[str, list]
     combine: str = "product"
     resources: dict[str, Any] = dataclasses.field(default_factory=dict)  # per group, for --launcher ray | slurm
+    imports: tuple[str, ...] = ()  # user files or modules every process of the sweep runs first
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,6 +86,7 @@ def spec_table(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
         raise ConfigError(
             f"sweep spec {str(path)!r} has no key {unknown[0]!r}; its keys are {', '.join(sorted(SPEC_KEYS))}"
         )
+    data["imports"] = spec_imports(data, Path(path))
     if "include" not in data:
         return data
     included = data.pop("include")
@@ -97,13 +103,25 @@ def spec_table(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
         "axes": axes,
         "resources": base.get("resources", {}) | data.get("resources", {}),
         "combine": data.get("combine", base.get("combine", "product")),
+        "imports": list(dict.fromkeys(base["imports"] + data["imports"])),
     }
+
+
+def spec_imports(data: dict[str, Any], path: Path) -> list[str]:
+    """A spec's `imports`: .py files (from the spec's folder, made absolute) or module names."""
+    imports = data.get("imports", [])
+    if not isinstance(imports, list) or not all(isinstance(name, str) for name in imports):
+        raise ConfigError(f"imports = {imports!r} in {str(path)!r} is not a list of files or module names")
+    return [str((path.parent / name).resolve()) if name.endswith(".py") else name for name in imports]
 
 
 def load_spec(path: Path) -> Spec:
     """The spec in TOML file `path` (with what it includes); a malformed one is refused in one sentence."""
     data = spec_table(path)
-    spec = Spec(data.get("fixed", {}), data.get("axes", {}), data.get("combine", "product"), data.get("resources", {}))
+    spec = Spec(
+        data.get("fixed", {}), data.get("axes", {}), data.get("combine", "product"), data.get("resources", {}),
+        tuple(data["imports"]),
+    )  # fmt: skip
     for name, value in spec.resources.items():
         if name not in RESOURCES or not isinstance(value, RESOURCES[name]) or isinstance(value, bool):
             raise ConfigError(
@@ -274,6 +292,7 @@ class Plan:
 def plan(spec_path: Path, out: Path) -> Plan:
     """The spec's cells and groups; every cell is checked before anything runs."""
     spec = load_spec(spec_path)
+    load_imports(list(spec.imports), f"sweep spec {str(spec_path)!r} imports")  # in every process that plans it
     grid = cells(spec)
     configs = [validate(cell_config(cell, out)) for cell in grid]
     return Plan(Path(spec_path), Path(out), grid, configs, groups_of(grid, configs), spec.resources)

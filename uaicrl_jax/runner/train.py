@@ -79,6 +79,7 @@ RUN_FILES = frozenset(
         "checkpoints",
         "plots",
         "tensorboard",
+        "wandb",
         UNUSABLE_DIR,
     }
 )
