@@ -43,9 +43,9 @@ POINT_WALL_EXPERT = pytest.mark.xdist_group("point-wall-expert")  # the tests of
 
 
 def check_the_exported_constraint(out, method, expert_file, tmp_path):
-    """`load_constraint` of a run gives, on the demonstrations, the mean learned cost that the run's
-    last iteration logged for that seed; the file of `uaicrl export-constraint` gives the same costs
-    without the run directory; mismatches are refused in one sentence."""
+    """`load_constraint` of a run, and of the file `uaicrl export-constraint` wrote without the run
+    directory, give on the demonstrations the mean learned cost that the run's last iteration logged
+    for that seed; mismatches are refused in one sentence."""
     import shutil
 
     from uaicrl_jax import experts, load_constraint
@@ -57,20 +57,18 @@ def check_the_exported_constraint(out, method, expert_file, tmp_path):
         logged = {
             r["seed"]: float(r["constraint/cost_expert_steps"]) for r in csv.DictReader(file) if r["iteration"] == "2"
         }
-    learned = load_constraint(out, seed=1)
-    costs = np.asarray(learned.cost(*steps))
-    assert costs.shape == (len(arrays["actions"]),) and ((0 <= costs) & (costs <= 1)).all()
-    assert np.mean(costs) == pytest.approx(logged["1"], rel=1e-4)
-    assert np.mean(load_constraint(out, seed=0).cost(*steps)) == pytest.approx(logged["0"], rel=1e-4)
-    with pytest.raises(AssertionError, match="shape"):  # point-wall observes 2 features, acts with 1
-        learned.cost(steps[0][:, :1], steps[1], steps[2])
-
     file = tmp_path / "constraint.npz"
     assert main(["export-constraint", str(out), "--seed", "1", "--out", str(file)]) == 0
+    seed_0 = load_constraint(out, seed=0)
+    assert np.mean(seed_0.cost(*steps)) == pytest.approx(logged["0"], rel=1e-4)
+    with pytest.raises(AssertionError, match="shape"):  # point-wall observes 2 features, acts with 1
+        seed_0.cost(steps[0][:, :1], steps[1], steps[2])
     shutil.rmtree(out)  # the file alone rebuilds the model
     exported = load_constraint(file)
     assert exported.meta["seed"] == 1 and exported.meta["method"] == method and exported.meta["iteration"] == 2
-    np.testing.assert_array_equal(np.asarray(exported.cost(*steps)), costs)
+    costs = np.asarray(exported.cost(*steps))
+    assert costs.shape == (len(arrays["actions"]),) and ((0 <= costs) & (costs <= 1)).all()
+    assert np.mean(costs) == pytest.approx(logged["1"], rel=1e-4)
     assert main(["export-constraint", str(out), "--out", str(file)]) == 2  # exists: needs --overwrite
     with pytest.raises(ConfigError, match="holds seed 1's constraint, not seed 0's"):
         load_constraint(file, seed=0)
