@@ -99,6 +99,32 @@ def test_config_round_trip_and_overrides():
         override(TrainConfig(), ["nope.x=1"])
 
 
+def test_a_ppo_field_that_a_continuous_method_sets_is_refused_where_it_is_given(tmp_path, capsys):
+    """On a continuous task the method sets ppo.cost_critic, ppo.risk_measure and ppo.risk_level
+    (from the solver section): a value given for one would be replaced without a word, so --set and
+    a sweep spec are refused, naming what sets it; the Gridworld reads no ppo section."""
+    from uaicrl_jax import programs
+    from uaicrl_jax.presets import preset
+
+    train = ["train", "--env", "point-wall", "--method", "dlpo", "--out", str(tmp_path / "run")]
+    assert main([*train, "--set", "ppo.risk_measure=expectation"]) == 2
+    refusal = (
+        "--set 'ppo.risk_measure=expectation': on a continuous task ppo.risk_measure is set by solver.risk_measure"
+    )
+    assert refusal in capsys.readouterr().err and not (tmp_path / "run").exists()
+    spec = tmp_path / "grid.toml"
+    spec.write_text(
+        'combine = "product"\n[fixed]\n"env.name" = "point-wall"\nmethod = "uaicrl"\n"ppo.cost_critic" = "scalar"\n'
+    )
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "grid"), "--dry-run"]) == 2
+    assert (
+        "'ppo.cost_critic=scalar': on a continuous task ppo.cost_critic is set by the method" in capsys.readouterr().err
+    )
+    neutral = override(preset("dlpo", "point-wall"), ["solver.risk_measure=expectation"])
+    assert programs.resolved(neutral).ppo.risk_measure == "expectation"
+    assert override(TrainConfig(), ["ppo.risk_level=0.5"]).ppo.risk_level == 0.5
+
+
 def test_bench_icrl_times_the_phases_of_a_gridworld_iteration(tmp_path, capsys):
     out = tmp_path / "bench.json"
     tiny = ["loop.nominal_episodes=4", "constraint.backward_iters=2", "solver.iterations=2", "expert.episodes=3"]
