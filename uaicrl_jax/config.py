@@ -494,9 +494,34 @@ def override(config: Any, assignments: list[str]) -> Any:
     return with_fields(config, values, "--set")
 
 
+# PPO fields that a continuous run derives from its method and `solver` section
+# (`icrl_continuous.solver_config`), with what sets them instead
+METHOD_SET_PPO_FIELDS = {
+    "cost_critic": "the method (a distributional one: the quantile critic; the others: the scalar one)",
+    "risk_measure": "solver.risk_measure (read by a distributional method)",
+    "risk_level": "solver.risk_level (read by a distributional method)",
+}
+
+
+def method_set_refusal(config: TrainConfig, values: dict[str, Any], source: str) -> str | None:
+    """The sentence that refuses an assignment of a ppo field which the run would replace by its
+    method's value (`METHOD_SET_PPO_FIELDS`; continuous tasks only); None if there is none."""
+    try:
+        continuous = envs.kind(config.env.name) != "tabular"
+    except ValueError:  # an unknown env: validate names it
+        return None
+    for path, value in values.items():
+        section, _, field = path.partition(".")
+        if continuous and section == "ppo" and field in METHOD_SET_PPO_FIELDS:
+            given = f"{path}={value}"
+            return f"{source} {given!r}: on a continuous task ppo.{field} is set by {METHOD_SET_PPO_FIELDS[field]}"
+    return None
+
+
 def with_fields(config: Any, values: dict[str, Any], source: str) -> Any:
     """`config` with each dotted field set to its value, converted to the field's type (a string of
-    `--set`, a TOML value of a sweep spec); an unknown section or field is refused naming `source`."""
+    `--set`, a TOML value of a sweep spec); an unknown section or field, or a ppo field that a
+    continuous run's method sets (`method_set_refusal`), is refused naming `source`."""
     data = to_dict(config)
     for path, value in values.items():
         *sections, field = path.split(".")
@@ -508,4 +533,8 @@ def with_fields(config: Any, values: dict[str, Any], source: str) -> Any:
         if field not in node:
             raise ConfigError(f"{source} {given!r}: there is no field {field!r} in {'.'.join(sections) or 'config'}")
         node[field] = value
-    return from_dict(type(config), data)
+    config = from_dict(type(config), data)
+    refusal = method_set_refusal(config, values, source) if isinstance(config, TrainConfig) else None
+    if refusal:
+        raise ConfigError(refusal)
+    return config

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from uaicrl_jax.config import TrainConfig, fitted_fields, method_defaults
+from uaicrl_jax.config import METHOD_SET_PPO_FIELDS, TrainConfig, fitted_fields, method_defaults
 from uaicrl_jax.icrl_continuous import solver_config
 from uaicrl_jax.methods import METHODS
 from uaicrl_jax.ppo_lag import PPOConfig
@@ -134,9 +134,6 @@ EPISTEMIC_TERM = dict(entropy_coeff=0.1, ood_scale=1.0)
 # "The logit penalty"): without it the ICRL likelihood cannot undo a feasibility it extrapolated with
 # confidence (its nominal gradient is 1 - p); measured on point-ledge (experiments/ledge_logits.toml).
 LOGIT_COEFF = 0.1
-
-# PPO fields that an ICRL run derives from its method and `solver` section (`solver_config`)
-METHOD_SET_PPO_FIELDS = ("cost_critic", "risk_measure", "risk_level")
 
 
 def icrl_preset(
