@@ -13,8 +13,9 @@ the gym models of the ICRL benchmark; reference_environments.md §6):
 - Biased Pendulum: stock `inverted_pendulum.xml`.
 
 Physics modes: "faithful" keeps the model file's solver settings (Newton, 100 iterations, 50
-line-search iterations); "fast" caps them (`FAST_SOLVER`). docs/benchmarks.md gives the measured
-deviation of fast from faithful per task (`python -m envs.physics_check --fast-vs-faithful`).
+line-search iterations); "fast" caps them (`FAST_SOLVER`); "I/L" (e.g. "16/16") caps them at I
+solver and L line-search iterations. docs/benchmarks.md gives the measured deviation of each from
+faithful per task (`python -m envs.physics_check --fast-vs-faithful [--modes fast 8/8 16/16]`).
 """
 
 from __future__ import annotations
@@ -26,8 +27,24 @@ from pathlib import Path
 
 import mujoco
 
-PHYSICS_MODES = ("faithful", "fast")
+PHYSICS_MODES = ("faithful", "fast")  # and "I/L", the solver capped at I iterations, L of line search
 FAST_SOLVER = {"iterations": 4, "ls_iterations": 6}  # the issue's fast settings (Brax uses 4 iterations)
+
+
+def solver_caps(physics: str) -> dict[str, int] | None:
+    """The solver caps {iterations, ls_iterations} of a physics mode: None for faithful (the model
+    file's own), `FAST_SOLVER` for fast, I and L of "I/L"; ValueError naming the modes otherwise."""
+    if physics == "faithful":
+        return None
+    if physics == "fast":
+        return dict(FAST_SOLVER)
+    caps = re.fullmatch(r"([1-9][0-9]*)/([1-9][0-9]*)", physics) if isinstance(physics, str) else None
+    if caps is None:
+        raise ValueError(
+            f"physics={physics!r} is not one of {', '.join(PHYSICS_MODES)} or ITERATIONS/LS_ITERATIONS (two "
+            "positive integers, e.g. 16/16)"
+        )
+    return {"iterations": int(caps[1]), "ls_iterations": int(caps[2])}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,8 +78,7 @@ def load_model(task: str, physics: str = "faithful") -> mujoco.MjModel:
     """The compiled MuJoCo model of `task` with the solver settings of `physics`."""
     if task not in MODEL_FILES:
         raise ValueError(f"unknown MuJoCo task {task!r}; available: {', '.join(MODEL_FILES)}")
-    if physics not in PHYSICS_MODES:
-        raise ValueError(f"physics={physics!r} is not one of {', '.join(PHYSICS_MODES)}")
+    caps = solver_caps(physics)
     spec = MODEL_FILES[task]
     text = asset_text(spec.asset)
     if spec.total_mass is not None:
@@ -73,7 +89,6 @@ def load_model(task: str, physics: str = "faithful") -> mujoco.MjModel:
         mujoco.mj_setConst(model, mujoco.MjData(model))  # recompute what depends on the masses
     if spec.disable_contacts:
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
-    if physics == "fast":
-        model.opt.iterations = FAST_SOLVER["iterations"]
-        model.opt.ls_iterations = FAST_SOLVER["ls_iterations"]
+    if caps is not None:
+        model.opt.iterations, model.opt.ls_iterations = caps["iterations"], caps["ls_iterations"]
     return model

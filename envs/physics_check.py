@@ -1,15 +1,16 @@
-"""Does our MJX step track C MuJoCo, and how far is the fast physics mode from the faithful one?
+"""Does our MJX step track C MuJoCo, and how far is a capped physics mode from the faithful one?
 
     python -m envs.physics_check [--tasks NAME ...] [--steps 300] [--json OUT]
-    python -m envs.physics_check --fast-vs-faithful [--episodes 64]
+    python -m envs.physics_check --fast-vs-faithful [--episodes 64] [--modes fast 8/8 16/16]
     python -m envs.physics_check --replay tests/data/reference_experts
 
 The first form runs in float64 (it enables `jax_enable_x64` itself) with sigma = 0: along a
 trajectory of C MuJoCo (`mujoco.mj_step`, the same compiled model) under uniformly random actions,
 each of our environment steps starts from C's state (qpos, qvel, warm start) and is compared with
 C's next state; it also reports how long the two stay within 1e-3 when each runs on its own.
-The second form (float32, the dtype of training) compares the fast mode with the faithful one: the
-one-step deviation along faithful trajectories, and the mean episode return of the random policy.
+The second form (float32, the dtype of training) compares each capped mode (fast, or "I/L" solver
+caps) with the faithful one: the one-step deviation along faithful trajectories, the mean episode
+return of the random policy, and the time of one batched step in each mode.
 The third steps each recorded (s_t, a_t) of the published demonstrations (sigma = 0) and compares
 our rewards and next states with the recorded ones.
 """
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import jax
@@ -142,12 +144,24 @@ def episode_returns(env, key: jax.Array, num_episodes: int) -> np.ndarray:
     return np.asarray(jnp.sum(transitions.reward, axis=1))
 
 
-def fast_vs_faithful(name: str, num_episodes: int, steps: int, seed: int = 0) -> dict:
-    """One-step deviation of fast from faithful along faithful trajectories, and random-policy returns."""
+def step_seconds(step, state, actions, repeats: int = 5) -> float:
+    """Median wall time of one call of the compiled batched `step` (compiled before timing)."""
+    jax.block_until_ready(step(state, actions))
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(step(state, actions))
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def fast_vs_faithful(name: str, num_episodes: int, steps: int, seed: int = 0, mode: str = "fast") -> dict:
+    """One-step deviation of `mode` (fast, or "I/L" caps) from faithful along faithful trajectories,
+    the random policy's returns in both, and the time of one batched step in both."""
     import envs
 
     faithful = envs.make(name, noise_std=0.0, physics="faithful")
-    fast = envs.make(name, noise_std=0.0, physics="fast")
+    fast = envs.make(name, noise_std=0.0, physics=mode)
     faithful_step, fast_step = jax.jit(jax.vmap(faithful.step)), jax.jit(jax.vmap(fast.step))
     reset_key, action_key, return_key = jax.random.split(jax.random.key(seed), 3)
     state = jax.vmap(faithful.reset)(jax.random.split(reset_key, num_episodes))
@@ -160,11 +174,15 @@ def fast_vs_faithful(name: str, num_episodes: int, steps: int, seed: int = 0) ->
         deviations.append(np.asarray(jnp.max(jnp.abs(next_faithful.obs - next_fast.obs), axis=1)))
         state = next_faithful
     deviations = np.concatenate(deviations)  # per environment and step: the largest |obs gap|
+    seconds = {"faithful": step_seconds(faithful_step, state, actions), "fast": step_seconds(fast_step, state, actions)}
     returns = {
         mode: episode_returns(env, return_key, num_episodes) for mode, env in (("faithful", faithful), ("fast", fast))
     }
     return {
         "task": name,
+        "mode": mode,
+        "step_seconds_faithful": seconds["faithful"],
+        "step_seconds_mode": seconds["fast"],
         "episodes": num_episodes,
         "steps": steps,
         "one_step_obs_deviation_median": float(np.median(deviations)),
@@ -172,8 +190,8 @@ def fast_vs_faithful(name: str, num_episodes: int, steps: int, seed: int = 0) ->
         "one_step_obs_deviation_max": float(deviations.max()),
         "return_faithful_mean": float(returns["faithful"].mean()),
         "return_faithful_se": float(returns["faithful"].std() / np.sqrt(num_episodes)),
-        "return_fast_mean": float(returns["fast"].mean()),
-        "return_fast_se": float(returns["fast"].std() / np.sqrt(num_episodes)),
+        "return_mode_mean": float(returns["fast"].mean()),
+        "return_mode_se": float(returns["fast"].std() / np.sqrt(num_episodes)),
     }
 
 
@@ -183,6 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--episodes", type=int, default=64)
     parser.add_argument("--fast-vs-faithful", action="store_true")
+    parser.add_argument("--modes", nargs="+", default=["fast"], help="--fast-vs-faithful: modes set against faithful")
     parser.add_argument("--replay", metavar="DIR", help="replay the published demonstrations in DIR")
     parser.add_argument("--physics", default="faithful", help="physics mode of --replay (default: faithful)")
     parser.add_argument("--json", default=None, help="write the results to this file")
@@ -199,8 +218,9 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(results[-1]), flush=True)
     elif args.fast_vs_faithful:
         for name in tasks:
-            results.append(fast_vs_faithful(name, args.episodes, args.steps))
-            print(json.dumps(results[-1]), flush=True)
+            for mode in args.modes:
+                results.append(fast_vs_faithful(name, args.episodes, args.steps, mode=mode))
+                print(json.dumps(results[-1]), flush=True)
     else:
         jax.config.update("jax_enable_x64", True)
         for name in tasks:

@@ -202,6 +202,7 @@ def test_ant_state_layout_drops_the_zero_contact_forces():
         ({"name": "blocked-ant", "noise_std": -0.1}, "noise_std=-0.1 must be a finite non-negative number"),
         ({"name": "blocked-ant", "noise_mode": "laplace"}, "noise_mode='laplace' is not one of gaussian, reference"),
         ({"name": "blocked-ant", "physics": "exact"}, "physics='exact' is not one of faithful, fast"),
+        ({"name": "blocked-ant", "physics": "0/5"}, "physics='0/5' is not one of faithful, fast or ITERATIONS/LS_"),
         ({"name": "blocked-ant", "backend": "generalized"}, "backend='generalized' is not available"),
         ({"name": "blocked-ant", "observation": "pixels"}, "observation='pixels' is not one of state, benchmark"),
         ({"name": "blocked-ant", "solver_loop": "for"}, "solver_loop='for' is not one of while, scan, unrolled"),
@@ -218,6 +219,17 @@ def test_bad_options_are_refused_with_one_clear_sentence(options, message):
     name = options.pop("name")
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
         envs.make(name, **options)
+
+
+def test_a_capped_physics_mode_caps_the_solver_where_it_says():
+    """physics="I/L" caps Newton at I iterations and its line search at L; fast is 4/6; faithful
+    keeps the model file's 100/50."""
+    from envs.mujoco_models import load_model
+
+    caps = {mode: load_model("blocked-ant", mode).opt for mode in ("faithful", "fast", "16/8")}
+    assert {mode: (opt.iterations, opt.ls_iterations) for mode, opt in caps.items()} == {
+        "faithful": (100, 50), "fast": (4, 6), "16/8": (16, 8),
+    }  # fmt: skip
 
 
 def test_the_solver_loop_as_a_scan_gives_mjx_numbers_bit_for_bit_and_unrolled_its_rounding(compiled):

@@ -38,7 +38,7 @@ class EnvConfig:
     observation: str = "coords"  # "coords" (row, col) or "onehot"; MuJoCo: "state" or "benchmark"
     noise_std: float = 0.1  # MuJoCo tasks: sigma of the Gaussian transition noise
     noise_mode: str = "gaussian"  # MuJoCo tasks: gaussian (paper) | reference (authors)
-    physics: str | None = None  # MuJoCo tasks: faithful | fast; None: the task's default
+    physics: str | None = None  # MuJoCo tasks: faithful | fast | I/L (solver caps); None: the task's default
     solver_loop: str = "while"  # MuJoCo tasks: while | scan | unrolled (envs.mjx_solver)
     line_search: str = "scan"  # MuJoCo tasks: scan | while (envs.mjx_solver)
     impl: str = "jax"  # MuJoCo tasks: jax (MJX's own code) | warp (MuJoCo Warp's kernels, warp-lang)

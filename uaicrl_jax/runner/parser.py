@@ -19,7 +19,7 @@ def _env_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", dest="map_file", help="a map file: rows of S (start), G (goal), X, '.'")
     parser.add_argument("--noise", type=float, default=0.1, help="MuJoCo tasks: transition noise sigma (0.1)")
     parser.add_argument("--noise-mode", default="gaussian", help="MuJoCo tasks: gaussian (the paper) or reference")
-    parser.add_argument("--physics", choices=("faithful", "fast"), help="MuJoCo tasks: physics (the task's default)")
+    parser.add_argument("--physics", help="MuJoCo tasks: faithful, fast or I/L solver caps, e.g. 16/16 (the task's)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -115,7 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_env.add_argument("--seeds", type=int, default=1, help="seeds, an outer vmap axis (default: 1)")
     bench_env.add_argument("--steps", type=int, default=1000, help="steps per timed run (default: 1000)")
     bench_env.add_argument("--repeats", type=int, default=3, help="timed runs; the best is reported (3)")
-    bench_env.add_argument("--physics", choices=("faithful", "fast"), help="physics mode (default: the task's)")
+    bench_env.add_argument("--physics", help="faithful, fast or I/L (solver caps, e.g. 16/16; default: the task's)")
     bench_env.add_argument("--noise", type=float, default=0.1, help="transition noise sigma (default: 0.1)")
     bench_env.add_argument("--noise-mode", default="gaussian", help="gaussian (the paper) or reference")
     bench_env.add_argument("--compare-brax", action="store_true", help="also time Brax's own MJX halfcheetah")
@@ -149,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_train.add_argument("--updates", type=int, default=20, help="PPO updates per timed run (default: 20)")
     bench_train.add_argument("--repeats", type=int, default=2, help="timed runs; the best is reported (2)")
     bench_train.add_argument("--noise", type=float, default=0.1, help="transition noise sigma (default: 0.1)")
-    bench_train.add_argument("--physics", choices=("faithful", "fast"), help="physics mode (default: the task's)")
+    bench_train.add_argument("--physics", help="faithful, fast or I/L (solver caps, e.g. 16/16; default: the task's)")
     bench_train.add_argument("--compare-brax", action="store_true", help="also time Brax's PPO on the same env")
     bench_train.add_argument("--impl", default="jax", choices=envs.IMPLS, help="MJX's implementation (jax)")
     bench_train.add_argument("--json", help="write the result here (default: print it)")
