@@ -10,8 +10,13 @@ import envs
 # jax 0.10.2 it halves the compile of a program without MuJoCo (UAICRL's point-wall chunk: 54 -> 32 s,
 # its init 25 -> 11 s) and runs it as fast (5.0 -> 4.7 s); a MuJoCo program's compile is mostly XLA's
 # own passes and gains less (UAICRL on Biased Pendulum 107 -> 98 s). Level 0 compiles faster still but
-# runs 2.6x slower. The CLI keeps XLA's default.
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false --xla_backend_optimization_level=1")
+# runs 2.6x slower. XLA's older elemental emitters for fusions (`xla_cpu_use_fusion_emitters=false`)
+# compile faster again and run as fast: UAICRL on Biased Pendulum compiles in 72 s instead of 89 s, its
+# test takes 100 s instead of 122 s. The CLI keeps XLA's defaults.
+os.environ.setdefault(
+    "XLA_FLAGS",
+    "--xla_cpu_multi_thread_eigen=false --xla_backend_optimization_level=1 --xla_cpu_use_fusion_emitters=false",
+)
 envs.use_plain_cpu_scheduler()  # as the CLI does: the MJX tests step many envs in-process
 
 
