@@ -9,8 +9,8 @@ trajectory of C MuJoCo (`mujoco.mj_step`, the same compiled model) under uniform
 each of our environment steps starts from C's state (qpos, qvel, warm start) and is compared with
 C's next state; it also reports how long the two stay within 1e-3 when each runs on its own.
 The second form (float32, the dtype of training) compares each capped mode (fast, or "I/L" solver
-caps) with the faithful one: the one-step deviation along faithful trajectories, the mean episode
-return of the random policy, and the time of one batched step in each mode.
+caps) with the faithful one: the one-step deviation along faithful trajectories and the mean episode
+return of the random policy (`uaicrl bench env --physics MODE` times a mode's step).
 The third steps each recorded (s_t, a_t) of the published demonstrations (sigma = 0) and compares
 our rewards and next states with the recorded ones.
 """
@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -144,55 +143,45 @@ def episode_returns(env, key: jax.Array, num_episodes: int) -> np.ndarray:
     return np.asarray(jnp.sum(transitions.reward, axis=1))
 
 
-def step_seconds(step, state, actions, repeats: int = 5) -> float:
-    """Median wall time of one call of the compiled batched `step` (compiled before timing)."""
-    jax.block_until_ready(step(state, actions))
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(step(state, actions))
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
-
-
-def fast_vs_faithful(name: str, num_episodes: int, steps: int, seed: int = 0, mode: str = "fast") -> dict:
-    """One-step deviation of `mode` (fast, or "I/L" caps) from faithful along faithful trajectories,
-    the random policy's returns in both, and the time of one batched step in both."""
+def fast_vs_faithful(name: str, num_episodes: int, steps: int, seed: int = 0, modes: tuple[str, ...] = ("fast",)):
+    """Per capped mode (fast, or "I/L" caps): its one-step deviation from faithful along faithful
+    trajectories, and the random policy's returns in it and in faithful (one row per mode; faithful
+    is stepped and rolled out once for all of them)."""
     import envs
 
     faithful = envs.make(name, noise_std=0.0, physics="faithful")
-    fast = envs.make(name, noise_std=0.0, physics=mode)
-    faithful_step, fast_step = jax.jit(jax.vmap(faithful.step)), jax.jit(jax.vmap(fast.step))
+    capped = {mode: envs.make(name, noise_std=0.0, physics=mode) for mode in modes}
+    faithful_step = jax.jit(jax.vmap(faithful.step))
+    capped_steps = {mode: jax.jit(jax.vmap(env.step)) for mode, env in capped.items()}
     reset_key, action_key, return_key = jax.random.split(jax.random.key(seed), 3)
     state = jax.vmap(faithful.reset)(jax.random.split(reset_key, num_episodes))
     keys = jax.random.split(action_key, steps)
-    deviations = []
+    deviations = {mode: [] for mode in modes}  # per mode, environment and step: the largest |obs gap|
     for t in range(steps):
         env_keys = jax.random.split(keys[t], num_episodes)
         actions = jax.vmap(lambda k: uniform_actions(k, faithful.action_low, faithful.action_high))(env_keys)
-        next_faithful, next_fast = faithful_step(state, actions), fast_step(state, actions)
-        deviations.append(np.asarray(jnp.max(jnp.abs(next_faithful.obs - next_fast.obs), axis=1)))
+        next_faithful = faithful_step(state, actions)
+        for mode, step in capped_steps.items():
+            deviations[mode].append(np.asarray(jnp.max(jnp.abs(next_faithful.obs - step(state, actions).obs), axis=1)))
         state = next_faithful
-    deviations = np.concatenate(deviations)  # per environment and step: the largest |obs gap|
-    seconds = {"faithful": step_seconds(faithful_step, state, actions), "fast": step_seconds(fast_step, state, actions)}
-    returns = {
-        mode: episode_returns(env, return_key, num_episodes) for mode, env in (("faithful", faithful), ("fast", fast))
-    }
-    return {
-        "task": name,
-        "mode": mode,
-        "step_seconds_faithful": seconds["faithful"],
-        "step_seconds_mode": seconds["fast"],
-        "episodes": num_episodes,
-        "steps": steps,
-        "one_step_obs_deviation_median": float(np.median(deviations)),
-        "one_step_obs_deviation_p99": float(np.percentile(deviations, 99)),
-        "one_step_obs_deviation_max": float(deviations.max()),
-        "return_faithful_mean": float(returns["faithful"].mean()),
-        "return_faithful_se": float(returns["faithful"].std() / np.sqrt(num_episodes)),
-        "return_mode_mean": float(returns["fast"].mean()),
-        "return_mode_se": float(returns["fast"].std() / np.sqrt(num_episodes)),
-    }
+    faithful_returns = episode_returns(faithful, return_key, num_episodes)
+    rows = []
+    for mode in modes:
+        gaps, returns = np.concatenate(deviations[mode]), episode_returns(capped[mode], return_key, num_episodes)
+        rows.append({
+            "task": name,
+            "mode": mode,
+            "episodes": num_episodes,
+            "steps": steps,
+            "one_step_obs_deviation_median": float(np.median(gaps)),
+            "one_step_obs_deviation_p99": float(np.percentile(gaps, 99)),
+            "one_step_obs_deviation_max": float(gaps.max()),
+            "return_faithful_mean": float(faithful_returns.mean()),
+            "return_faithful_se": float(faithful_returns.std() / np.sqrt(num_episodes)),
+            "return_mode_mean": float(returns.mean()),
+            "return_mode_se": float(returns.std() / np.sqrt(num_episodes)),
+        })  # fmt: skip
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -218,9 +207,9 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(results[-1]), flush=True)
     elif args.fast_vs_faithful:
         for name in tasks:
-            for mode in args.modes:
-                results.append(fast_vs_faithful(name, args.episodes, args.steps, mode=mode))
-                print(json.dumps(results[-1]), flush=True)
+            for row in fast_vs_faithful(name, args.episodes, args.steps, modes=tuple(args.modes)):
+                results.append(row)
+                print(json.dumps(row), flush=True)
     else:
         jax.config.update("jax_enable_x64", True)
         for name in tasks:
