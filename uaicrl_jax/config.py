@@ -507,12 +507,13 @@ def method_set_refusal(config: TrainConfig, values: dict[str, Any], source: str)
     """The sentence that refuses an assignment of a ppo field which the run would replace by its
     method's value (`METHOD_SET_PPO_FIELDS`; continuous tasks only); None if there is none."""
     try:
-        continuous = envs.kind(config.env.name) != "tabular"
+        if envs.kind(config.env.name) == "tabular":
+            return None
     except ValueError:  # an unknown env: validate names it
         return None
     for path, value in values.items():
         section, _, field = path.partition(".")
-        if continuous and section == "ppo" and field in METHOD_SET_PPO_FIELDS:
+        if section == "ppo" and field in METHOD_SET_PPO_FIELDS:
             given = f"{path}={value}"
             return f"{source} {given!r}: on a continuous task ppo.{field} is set by {METHOD_SET_PPO_FIELDS[field]}"
     return None
