@@ -28,12 +28,13 @@ RUNS = {
 
 
 def run(argv: list[str], devices: int, out, tmp_path) -> dict:
-    # the session's XLA flags (conftest.py: one thread per op) with XLA's default fusion emitters, as the
-    # CLI compiles (the tolerances below are the rounding measured with them; the session's elemental
-    # emitters put PPO-Lag's cost-critic gradient norm 1.5e-4 apart), and the device count
-    flags = os.environ.get("XLA_FLAGS", "").replace("--xla_cpu_use_fusion_emitters=false", "")
+    # the session's XLA flags (conftest.py: one thread per op), then XLA's default fusion emitters, as the
+    # CLI compiles (the last value of a flag counts; the tolerances below are the rounding measured with
+    # them, the session's elemental emitters put PPO-Lag's cost-critic gradient norm 1.5e-4 apart), and
+    # the device count
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_cpu_use_fusion_emitters=true".strip()
     env = os.environ | {
-        "XLA_FLAGS": f"{flags} --xla_force_host_platform_device_count={devices}".strip(),
+        "XLA_FLAGS": f"{flags} --xla_force_host_platform_device_count={devices}",
         "UAICRL_CACHE": str(tmp_path / "cache"),
         "JAX_PLATFORMS": "cpu",
     }
