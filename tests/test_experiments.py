@@ -40,6 +40,7 @@ PLANS = [
     ("lanes_halfcheetah", 3, 1),
     ("highway", 21, 7),
     ("highway_distance", 7, 7),
+    ("highway_expert_budget", 9, 3),
 ]
 
 
