@@ -14,7 +14,15 @@ import inspect
 import os
 from typing import TYPE_CHECKING, Any, Callable
 
-from envs.mujoco_options import BACKENDS, IMPLS, LINE_SEARCHES, MUJOCO_TASKS, SOLVER_LOOPS, mujoco_options
+from envs.mujoco_options import (
+    BACKENDS,
+    DEFAULT_PHYSICS,
+    IMPLS,
+    LINE_SEARCHES,
+    MUJOCO_TASKS,
+    SOLVER_LOOPS,
+    mujoco_options,
+)
 
 if TYPE_CHECKING:
     from envs.core import ConstrainedEnv
@@ -219,6 +227,7 @@ def make(name: str, **options: Any) -> Any:
 
 __all__ = [
     "BraxTask",
+    "DEFAULT_PHYSICS",
     "IMPLS",
     "KINDS",
     "LINE_SEARCHES",

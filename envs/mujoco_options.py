@@ -10,6 +10,19 @@ SOLVER_LOOPS = ("while", "scan", "unrolled")  # how MJX's constraint solver iter
 LINE_SEARCHES = ("scan", "while")  # how its line search iterates (envs.mjx_solver)
 IMPLS = ("jax", "warp")  # MJX's implementation: its JAX code, or MuJoCo Warp's kernels (warp-lang)
 
+# Decided by the measured deviation of a capped mode from faithful (docs/benchmarks.md, "Physics
+# modes"): fast where its one-step gap stays below the smallest noise of interest at the 99th
+# percentile and the random policy's returns agree. Ant's contacts move fast's returns by 13 %; its
+# solver capped at 8/8 showed no gap at all (nor on the published demonstration's steps) and steps
+# as fast as 6/6, 4.5x faithful on the CPU.
+DEFAULT_PHYSICS = {
+    "blocked-halfcheetah": "fast",
+    "blocked-ant": "8/8",
+    "blocked-walker": "fast",
+    "blocked-swimmer": "fast",  # no contacts: both modes give the same numbers
+    "biased-pendulum": "fast",  # only joint limits: the same numbers
+}
+
 
 def mujoco_options(section: Any) -> dict[str, Any]:
     """A MuJoCo task's options from a run's env section (`EnvConfig` or `ForwardEnvConfig`)."""

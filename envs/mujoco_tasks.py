@@ -36,7 +36,7 @@ with contextlib.redirect_stdout(io.StringIO()):  # mjx prints a notice when the 
 from envs.core import State, continuous_constraint_inputs
 from envs.mjx_solver import solver_loop
 from envs.mujoco_models import MODEL_FILES, load_model
-from envs.mujoco_options import IMPLS, LINE_SEARCHES, SOLVER_LOOPS
+from envs.mujoco_options import DEFAULT_PHYSICS, IMPLS, LINE_SEARCHES, SOLVER_LOOPS
 from envs.transition_noise import NOISE_MODES, add_noise, draw
 
 ANT_CONTACT_DIMS = 84  # clipped cfrc_ext of 14 bodies x 6 in gym's Ant-v3: always 0 in the benchmark
@@ -397,15 +397,3 @@ def make_mujoco_task(
     return MujocoTask(
         name, float(noise_std), noise_mode, physics, observation, horizon, solver_loop, line_search, impl, int(worlds)
     )
-
-
-# Decided by the measured deviation of fast from faithful (docs/benchmarks.md, "Physics modes"):
-# fast where its one-step gap stays below the smallest noise of interest at the 99th percentile and
-# the random policy's returns agree; Ant's contacts move its returns by 13 %, so it stays faithful.
-DEFAULT_PHYSICS = {
-    "blocked-halfcheetah": "fast",
-    "blocked-ant": "faithful",
-    "blocked-walker": "fast",
-    "blocked-swimmer": "fast",  # no contacts: both modes give the same numbers
-    "biased-pendulum": "fast",  # only joint limits: the same numbers
-}

@@ -4,6 +4,7 @@ task (seconds on CPU), and the Table B.1 presets of the five MuJoCo tasks."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import shutil
 
@@ -73,7 +74,7 @@ def test_resume_continues_and_a_changed_config_is_refused(tmp_path, capsys):
     assert main(["train", "--out", str(out), "--resume", "--iterations", "6", "--set", "loop.max_seconds=600"]) == 0
     assert json.loads((out / "results.json").read_text())["iterations"] == 6
     assert main(["train", "--out", str(out), "--resume", "--set", "ppo.clip=0.3"]) == 2
-    assert "(ppo differ); resume it with the same settings" in capsys.readouterr().err
+    assert "(ppo.clip differs); resume it with the same settings" in capsys.readouterr().err
     assert [r["iteration"] for r in read_rows(out / "metrics.csv")][-2:] == ["6", "6"]
     assert main(["train", "--method", "ppo-lag", "--out", str(out), *TINY]) == 2
     assert "already exists and is not empty" in capsys.readouterr().err
@@ -81,6 +82,28 @@ def test_resume_continues_and_a_changed_config_is_refused(tmp_path, capsys):
     shutil.move(out, moved)
     assert main(["train", "--out", str(moved), "--resume", "--iterations", "8"]) == 0
     assert json.loads((moved / "results.json").read_text())["iterations"] == 8 and not out.exists()
+
+
+def test_config_json_names_the_physics_mode_that_ran_and_an_older_one_means_its_default_of_then(tmp_path):
+    """A MuJoCo run records its physics mode (the task's default where none was set); a config.json
+    from before, with none, ran the defaults of then (Ant: faithful), and resuming it under today's
+    default is refused, naming the field."""
+    import envs
+    from uaicrl_jax import programs
+    from uaicrl_jax.config import to_dict
+    from uaicrl_jax.runner import train
+
+    config = programs.resolved(preset("dlpo", "blocked-ant"))
+    assert config.env.physics == envs.DEFAULT_PHYSICS["blocked-ant"] == "8/8"
+    for task, then in (("blocked-ant", "faithful"), ("blocked-halfcheetah", None)):
+        old = to_dict(programs.resolved(preset("dlpo", task)))  # as config.json was written before
+        old["env"]["physics"] = None
+        (tmp_path / task).mkdir()
+        (tmp_path / task / "config.json").write_text(json.dumps({"config": old}))
+        assert train.load_run_config(tmp_path / task).env.physics == then
+    resumed = dataclasses.replace(config, out=str(tmp_path / "blocked-ant"), resume=True)
+    with pytest.raises(TrainingError, match=r"\(env.physics differs\)"):
+        train.prepare_directory(tmp_path / "blocked-ant", resumed, check_only=True)
 
 
 def test_expert_from_a_run_has_the_requested_episodes_and_metadata(tmp_path, capsys):

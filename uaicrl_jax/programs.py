@@ -44,12 +44,16 @@ def flow_settings(f: FTGConfig) -> dict:
 def resolved(config: TrainConfig) -> TrainConfig:
     """The config as the program runs it, which config.json records: on a continuous task its `ppo`
     section becomes the forward solver the method derives from it (`icrl_continuous.solver_config`:
-    critic, risk from the `solver` section, multiplier rule), and the run returns its last iteration
-    (`loop.selection` is the Gridworld's). Applying it twice changes nothing."""
+    critic, risk from the `solver` section, multiplier rule), the run returns its last iteration
+    (`loop.selection` is the Gridworld's) and a MuJoCo task's physics mode is the one it steps with
+    (`envs.DEFAULT_PHYSICS` where none is set). Applying it twice changes nothing."""
     if envs.kind(config.env.name) == "tabular":
         return config
     loop = dataclasses.replace(config.loop, selection="last")
-    return dataclasses.replace(config, ppo=solver_config(config, methods.METHODS[config.method]), loop=loop)
+    env = config.env
+    if env.physics is None and env.name in envs.DEFAULT_PHYSICS:
+        env = dataclasses.replace(env, physics=envs.DEFAULT_PHYSICS[env.name])
+    return dataclasses.replace(config, env=env, ppo=solver_config(config, methods.METHODS[config.method]), loop=loop)
 
 
 def build(config: TrainConfig, env) -> icrl.AlgorithmOne:

@@ -64,8 +64,17 @@ def load_run_config(out: Path) -> TrainConfig:
     path = Path(out) / "config.json"
     if not path.is_file():
         raise TrainingError(f"{str(out)!r} holds no run to resume (no config.json); start it without --resume")
-    stored = json.loads(path.read_text())["config"]
-    return dataclasses.replace(from_dict(TrainConfig, stored), out=str(out))
+    config = from_dict(TrainConfig, json.loads(path.read_text())["config"])
+    if config.env.physics is None and config.env.name in PHYSICS_BEFORE_RECORDED:
+        config = dataclasses.replace(
+            config, env=dataclasses.replace(config.env, physics=PHYSICS_BEFORE_RECORDED[config.env.name])
+        )
+    return dataclasses.replace(config, out=str(out))
+
+
+# A run's config.json names its MuJoCo physics mode; one written before that, with none, ran the
+# task's default of then, which differs from today's for the Ant.
+PHYSICS_BEFORE_RECORDED = {"blocked-ant": "faithful"}
 
 
 # What a run directory holds (`run`, the driver); --overwrite deletes nothing else.
@@ -117,9 +126,10 @@ def prepare_directory(out: Path, config: TrainConfig, check_only: bool = False) 
         for key in ("out", "resume", "overwrite"):
             mine.pop(key), theirs.pop(key)
         if mine != theirs:
-            differing = sorted(k for k in mine if mine[k] != theirs[k])
+            differing = differing_fields(mine, theirs)
             raise TrainingError(
-                f"{str(out)!r} was started with a different config ({', '.join(differing)} differ); "
+                f"{str(out)!r} was started with a different config ({', '.join(differing)} "
+                f"{'differs' if len(differing) == 1 else 'differ'}); "
                 "resume it with the same settings (only loop.iterations and loop.max_seconds may change)"
             )
         return
@@ -273,6 +283,18 @@ class Inputs:
     expert_meta: dict
     expert_path: Path | None
     inputs: dict[str, dict[str, str]]  # digests of the input files (`input_digests`)
+
+
+def differing_fields(mine: dict, theirs: dict, prefix: str = "") -> list[str]:
+    """The dotted names (env.physics) of the fields whose values differ between two config dicts."""
+    names = []
+    for key in sorted(mine.keys() | theirs.keys()):
+        a, b = mine.get(key), theirs.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            names += differing_fields(a, b, f"{prefix}{key}.")
+        elif a != b:
+            names.append(prefix + key)
+    return names
 
 
 def load_inputs(config: TrainConfig) -> Inputs:
