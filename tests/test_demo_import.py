@@ -78,3 +78,55 @@ def test_an_existing_file_and_a_tabular_task_are_refused(tmp_path, capsys):
     assert taken.read_text() == "mine" and "pass --overwrite" in capsys.readouterr().err
     assert main(["import-demos", str(source), "--env", "gridworld", "--out", str(tmp_path / "g.npz")]) == 2
     assert "import-demos takes a continuous task, not 'gridworld'" in capsys.readouterr().err
+
+
+def test_a_minari_dataset_written_by_minaris_collector_is_imported_step_for_step(tmp_path, monkeypatch, capsys):
+    """Episodes recorded by `minari.DataCollector` from a Gymnasium env with point-wall's spaces and
+    a "cost" info: each step's observation, next observation, action, reward and cost as recorded,
+    one episode per recorded episode; a dataset that is not there is refused in one sentence."""
+    gym = pytest.importorskip("gymnasium")
+    minari = pytest.importorskip("minari")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "datasets"))
+
+    class Walk(gym.Env):  # x moves by the action; the episode ends past x = 1, paying cost 1
+        observation_space = gym.spaces.Box(-10.0, 10.0, (2,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+        def reset(self, seed=None, options=None):
+            super().reset(seed=seed)
+            self.x = np.zeros(2, np.float32)
+            return self.x.copy(), {"cost": 0.0}
+
+        def step(self, action):
+            self.x = self.x + np.array([action[0], 1.0], np.float32)
+            cost = float(self.x[0] > 1.0)
+            return self.x.copy(), float(action[0]), bool(cost), self.x[1] >= 4, {"cost": cost}
+
+    collector = minari.DataCollector(Walk(), record_infos=True)
+    plans = [[0.6, 0.6], [0.1, -0.2, 0.3, 0.1], [0.5, 0.4, -0.1]]  # ends on cost, on time, on time
+    for plan in plans:
+        collector.reset(seed=0)
+        for a in plan:
+            collector.step(np.array([a], np.float32))
+    collector.create_dataset(dataset_id="test/walk-v0", description="import test")
+
+    out = tmp_path / "expert.npz"
+    assert main(["import-demos", "test/walk-v0", "--minari", "--env", "point-wall", "--out", str(out)]) == 0
+    arrays, meta = experts.load(out)
+    experts.check_compatible(meta, ENV, out)
+    assert arrays["lengths"].tolist() == [2, 4, 3] and meta["solver"] == "imported from minari:test/walk-v0"
+    actions = np.concatenate(plans)
+    np.testing.assert_allclose(arrays["actions"][:, 0], actions, rtol=1e-6)
+    x = np.concatenate([np.cumsum(plan) for plan in plans])
+    np.testing.assert_allclose(arrays["next_observations"][:, 0], x, rtol=1e-6)
+    np.testing.assert_allclose(
+        arrays["observations"][:, 0], np.concatenate([[0.0, *np.cumsum(p)[:-1]] for p in plans]), atol=1e-6
+    )
+    np.testing.assert_allclose(arrays["true_cost_next"], (x > 1.0).astype(np.float32))
+    assert meta["violation_rate"] == pytest.approx(1 / 3)
+    np.testing.assert_allclose(arrays["episode_returns"], [sum(p) for p in plans], rtol=1e-6)
+    assert (
+        main(["import-demos", "test/none-v0", "--minari", "--env", "point-wall", "--out", str(tmp_path / "n.npz")]) == 2
+    )
+    error = capsys.readouterr().err
+    assert "Minari dataset 'test/none-v0' is not among the local datasets" in error and error.count("\n") == 1

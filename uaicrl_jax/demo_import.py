@@ -6,6 +6,11 @@ The input is a .npz of plain per-step arrays, every episode's steps in order, on
 `next_observations` (N, D), `rewards` (N,) and `costs` (N,) (the true cost a step paid). Without
 `next_observations` a step's next observation is the next step's observation, and each episode's
 last step, which has none, is dropped (the learned constraints see the state a step enters).
+
+A Minari dataset (`--minari DATASET_ID`, the `minari` extra; read from Minari's local datasets,
+`MINARI_DATASETS_PATH` or ~/.minari/datasets, never downloaded) becomes those arrays episode by
+episode (`minari_arrays`): its T + 1 observations give the T steps' observations and next
+observations, and an info entry "cost" (Safety-Gymnasium's name) gives the steps' true costs.
 """
 
 from __future__ import annotations
@@ -110,3 +115,46 @@ def from_plain_arrays(env, arrays: dict[str, np.ndarray], source: str) -> tuple[
         "solver": f"imported from {source}", "package_version": __version__,
     }  # fmt: skip
     return out, meta, notes
+
+
+def minari_arrays(dataset_id: str) -> dict[str, np.ndarray]:
+    """The plain arrays (observations, next_observations, actions, rewards, lengths, and costs where
+    each step's info has "cost") of the local Minari dataset `dataset_id`, episodes in its order."""
+    try:
+        import minari
+    except ImportError:
+        raise ExpertDataError(
+            "reading a Minari dataset needs the minari package: pip install 'uaicrl-jax[minari]'"
+        ) from None
+    try:
+        dataset = minari.load_dataset(dataset_id, download=False)
+    except FileNotFoundError:
+        raise ExpertDataError(
+            f"Minari dataset {dataset_id!r} is not among the local datasets "
+            f"({minari.storage.get_dataset_path()}); `minari download {dataset_id}` fetches it"
+        ) from None
+    episodes = list(dataset.iterate_episodes())
+    parts: dict[str, list[np.ndarray]] = {
+        name: [] for name in ("observations", "next_observations", "actions", "rewards")
+    }
+    costs = []
+    for episode in episodes:
+        observations = episode.observations
+        if not isinstance(observations, np.ndarray):
+            raise ExpertDataError(
+                f"Minari dataset {dataset_id!r} has {type(observations).__name__} observations; "
+                "import-demos reads flat (Box) observations"
+            )
+        steps = len(episode.actions)
+        parts["observations"].append(observations[:steps])
+        parts["next_observations"].append(observations[1 : steps + 1])
+        parts["actions"].append(np.asarray(episode.actions).reshape(steps, -1))
+        parts["rewards"].append(np.asarray(episode.rewards))
+        if "cost" in episode.infos:
+            cost = np.asarray(episode.infos["cost"]).reshape(-1)
+            costs.append(cost[-steps:])  # infos hold the reset's entry first, then one per step
+    arrays = {name: np.concatenate(values) for name, values in parts.items()}
+    arrays["lengths"] = np.asarray([len(episode.actions) for episode in episodes], np.int64)
+    if len(costs) == len(episodes):
+        arrays["costs"] = np.concatenate(costs)
+    return arrays

@@ -258,7 +258,7 @@ def free_output(path: str, overwrite: bool) -> Path:
 
 
 def run_import(args: argparse.Namespace) -> None:
-    from uaicrl_jax.demo_import import from_plain_arrays
+    from uaicrl_jax.demo_import import from_plain_arrays, minari_arrays
 
     out = free_output(args.out, args.overwrite)
     if not is_continuous(args.env):
@@ -267,13 +267,16 @@ def run_import(args: argparse.Namespace) -> None:
         TrainConfig().env, name=args.env, noise_std=args.noise, noise_mode=args.noise_mode, physics=args.physics
     )
     env = make_env(dataclasses.replace(TrainConfig(), env=section))
-    source = Path(args.demonstrations)
-    try:
-        with np.load(source, allow_pickle=False) as stored:
-            arrays = {name: stored[name] for name in stored.files}
-    except (OSError, ValueError) as error:
-        raise ConfigError(f"demonstrations {str(source)!r} are not a readable .npz of arrays ({error})") from None
-    expert_arrays, meta, notes = from_plain_arrays(env, arrays, str(source))
+    if args.minari:
+        source, arrays = f"minari:{args.demonstrations}", minari_arrays(args.demonstrations)
+    else:
+        source = args.demonstrations
+        try:
+            with np.load(source, allow_pickle=False) as stored:
+                arrays = {name: stored[name] for name in stored.files}
+        except (OSError, ValueError) as error:
+            raise ConfigError(f"demonstrations {source!r} are not a readable .npz of arrays ({error})") from None
+    expert_arrays, meta, notes = from_plain_arrays(env, arrays, source)
     experts.save(out, expert_arrays, meta)
     for note in notes:
         print(f"note: {note}")

@@ -97,7 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--curves", help="draw the training curves into this PNG")
 
     demos = commands.add_parser("import-demos", help="an expert file from your own demonstrations (docs/data.md)")
-    demos.add_argument("demonstrations", help="a .npz of per-step observations, actions and lengths or dones")
+    demos.add_argument(
+        "demonstrations",
+        help="a .npz of per-step observations, actions and lengths or dones; with --minari a dataset id",
+    )
+    demos.add_argument("--minari", action="store_true", help="read a local Minari dataset (the minari extra)")
     _env_arguments(demos)
     demos.add_argument("--out", required=True, help="output expert .npz file")
     demos.add_argument("--overwrite", action="store_true", help="replace an existing file")
