@@ -200,3 +200,27 @@ def test_the_std_floor_holds_while_ppo_narrows_its_policy(min_std):
         assert float(jnp.min(std)) >= min_std * (1 - 1e-6), std
     else:
         assert float(jnp.max(std)) < 0.85, std
+
+
+def test_with_the_budget_offset_a_step_at_the_budget_counts_as_no_cost():
+    """`budget_offset`: the critics and the policy see c - epsilon, so an update whose every step
+    costs the per-step budget (a learned cost of 0.3 against the expert budget 0.3) is the update of
+    a cost-free rollout, and the cost return no longer grows with an episode's length at the budget
+    (under a risk-averse critic that growth made ending episodes early pay: docs/highway.md). Only
+    the multiplier, which moves on the raw cost against the budget, tells the two apart."""
+    env = envs.make("point-wall")
+    tiny = dataclasses.replace(SMALL, num_envs=4, rollout_steps=8, epochs=2, minibatches=1)
+
+    def updated(offset: bool, cost: float):
+        init, update = make_program(
+            env,
+            dataclasses.replace(tiny, budget_offset=offset),
+            lambda params, obs, a, n: jnp.full(obs.shape[:-1], cost),
+        )
+        return jax.jit(update)(init(jax.random.key(0)), None, jnp.float32(0.3))[0].params
+
+    at_budget, cost_free, plain = updated(True, 0.3), updated(False, 0.0), updated(False, 0.3)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7), at_budget, cost_free)
+    assert not np.allclose(
+        plain.cost_critic["params"]["Dense_2"]["kernel"], cost_free.cost_critic["params"]["Dense_2"]["kernel"]
+    )

@@ -82,6 +82,7 @@ class PPOConfig:
     gradient_clip: str = "per_network"  # one of GRADIENT_CLIPS (the authors': joint)
     target_kl: float = 0.02  # epochs stop once an epoch's mean approximate KL exceeds 1.5x this
     budget: float = 0.0  # per-step cost budget epsilon (authors: 0)
+    budget_offset: bool = False  # the cost return sums c - epsilon per step: a step at the budget adds nothing
     multiplier_rule: str = "ascent"  # ascent | pid
     multiplier_init: float = 1.0
     multiplier_lr: float = 0.1
@@ -279,7 +280,10 @@ def make_program(env, config: PPOConfig, cost_fn: Callable | None = None):
         norm = lambda obs: running_stats.normalize(state.obs_stats, obs)  # noqa: E731
         obs_stats = running_stats.update_stats(state.obs_stats, batch.obs)
         raw_cost = batch.cost
-        batch = batch._replace(obs=norm(batch.obs), next_obs=norm(batch.next_obs))
+        # With the budget offset the critics see c - epsilon: the constraint E[c] <= epsilon per step
+        # in the form whose return does not grow with the episode's length at the budget.
+        cost_signal = batch.cost - budget if config.budget_offset else batch.cost
+        batch = batch._replace(obs=norm(batch.obs), next_obs=norm(batch.next_obs), cost=cost_signal)
         return_trace, return_stats = state.return_trace, state.return_stats
         if config.normalize_returns:
             signals = jnp.stack([batch.reward, batch.cost], -1)
