@@ -80,6 +80,7 @@ def test_an_existing_file_and_a_tabular_task_are_refused(tmp_path, capsys):
     assert "import-demos takes a continuous task, not 'gridworld'" in capsys.readouterr().err
 
 
+@pytest.mark.filterwarnings("ignore:.*(is set to None|no environment spec):UserWarning")  # Minari's metadata advice
 def test_a_minari_dataset_written_by_minaris_collector_is_imported_step_for_step(tmp_path, monkeypatch, capsys):
     """Episodes recorded by `minari.DataCollector` from a Gymnasium env with point-wall's spaces and
     a "cost" info: each step's observation, next observation, action, reward and cost as recorded,
