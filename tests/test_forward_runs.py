@@ -91,7 +91,7 @@ def test_config_json_names_the_physics_mode_that_ran_and_an_older_one_means_its_
     import envs
     from uaicrl_jax import programs
     from uaicrl_jax.config import to_dict
-    from uaicrl_jax.runner import train
+    from uaicrl_jax.runner import cli, commands, train
 
     config = programs.resolved(preset("dlpo", "blocked-ant"))
     assert config.env.physics == envs.DEFAULT_PHYSICS["blocked-ant"] == "8/8"
@@ -101,6 +101,8 @@ def test_config_json_names_the_physics_mode_that_ran_and_an_older_one_means_its_
         (tmp_path / task).mkdir()
         (tmp_path / task / "config.json").write_text(json.dumps({"config": old}))
         assert train.load_run_config(tmp_path / task).env.physics == then
+        rerun = ["train", "--config", str(tmp_path / task / "config.json"), "--out", str(tmp_path / "rerun")]
+        assert commands.train_config(cli.build_parser().parse_args(rerun)).env.physics == then  # --config too
     resumed = dataclasses.replace(config, out=str(tmp_path / "blocked-ant"), resume=True)
     with pytest.raises(TrainingError, match=r"\(env.physics differs\)"):
         train.prepare_directory(tmp_path / "blocked-ant", resumed, check_only=True)

@@ -16,7 +16,7 @@ from uaicrl_jax.config import METHODS, ConfigError, TrainConfig, assign, from_di
 from uaicrl_jax.presets import icrl_preset, preset
 from uaicrl_jax.runner.imports import load_imports
 from uaicrl_jax.runner.parser import ICRL_METHODS, build_parser
-from uaicrl_jax.runner.train import TrainingError, default_out, load_run_config, make_env, train
+from uaicrl_jax.runner.train import TrainingError, default_out, load_run_config, make_env, recorded_config, train
 
 # Table B.1: 10 HalfCheetah, 50 the other MuJoCo tasks; the authors' HighD configs: 100
 EXPERT_EPISODES = {"blocked-halfcheetah": 10, "highway": 100}
@@ -163,7 +163,9 @@ def config_from_file(args: argparse.Namespace) -> TrainConfig:
     tree = stored.get("config", stored) if isinstance(stored, dict) else None
     if not isinstance(tree, dict):
         raise ConfigError(f"--config {str(path)!r} holds no config (a run's config.json has one under 'config')")
-    config = dataclasses.replace(from_dict(TrainConfig, tree), out=args.out, overwrite=args.overwrite, resume=False)
+    # a run's record as that run ran (`recorded_config`), a config alone as written
+    config = recorded_config(tree) if "config" in stored else from_dict(TrainConfig, tree)
+    config = dataclasses.replace(config, out=args.out, overwrite=args.overwrite, resume=False)
     return validate(override(with_length(config, args.iterations), args.set))
 
 

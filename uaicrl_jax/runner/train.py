@@ -64,17 +64,23 @@ def load_run_config(out: Path) -> TrainConfig:
     path = Path(out) / "config.json"
     if not path.is_file():
         raise TrainingError(f"{str(out)!r} holds no run to resume (no config.json); start it without --resume")
-    config = from_dict(TrainConfig, json.loads(path.read_text())["config"])
-    if config.env.physics is None and config.env.name in PHYSICS_BEFORE_RECORDED:
-        config = dataclasses.replace(
-            config, env=dataclasses.replace(config.env, physics=PHYSICS_BEFORE_RECORDED[config.env.name])
-        )
-    return dataclasses.replace(config, out=str(out))
+    return dataclasses.replace(recorded_config(json.loads(path.read_text())["config"]), out=str(out))
 
 
 # A run's config.json names its MuJoCo physics mode; one written before that, with none, ran the
 # task's default of then, which differs from today's for the Ant.
 PHYSICS_BEFORE_RECORDED = {"blocked-ant": "faithful"}
+
+
+def recorded_config(tree: dict) -> TrainConfig:
+    """The config that a run's config.json records (its "config" tree), as that run ran it: an older
+    record without a physics mode gets the default of then (`PHYSICS_BEFORE_RECORDED`)."""
+    config = from_dict(TrainConfig, tree)
+    if config.env.physics is None and config.env.name in PHYSICS_BEFORE_RECORDED:
+        config = dataclasses.replace(
+            config, env=dataclasses.replace(config.env, physics=PHYSICS_BEFORE_RECORDED[config.env.name])
+        )
+    return config
 
 
 # What a run directory holds (`run`, the driver); --overwrite deletes nothing else.
